@@ -1,0 +1,87 @@
+"""Printability checks of a mesh, by pymeshlab (an implementation independent of ours)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pymeshlab
+
+from .errors import GeometryError
+from .mesh import Mesh
+
+
+@dataclass(frozen=True)
+class Verification:
+    """What pymeshlab measured on a mesh. ``ok`` is the verdict."""
+
+    triangles: int
+    boundary_edges: int
+    non_manifold_edges: int
+    non_manifold_vertices: int
+    self_intersecting_faces: int
+    volume_mm3: float
+    bodies: int
+    genus: int
+    bad_faces: tuple[int, ...]  # indices of self-intersecting faces, for diagnosis
+
+    @property
+    def watertight(self) -> bool:
+        return self.boundary_edges == 0 and self.non_manifold_edges == 0
+
+    @property
+    def ok(self) -> bool:
+        return (self.watertight and self.non_manifold_vertices == 0
+                and self.self_intersecting_faces == 0 and self.volume_mm3 > 0
+                and self.bodies == 1)
+
+    def problems(self) -> list[str]:
+        """Human-readable reasons why ``ok`` is false (empty when it is true)."""
+        out = []
+        if self.boundary_edges:
+            out.append(f"{self.boundary_edges} open (boundary) edges")
+        if self.non_manifold_edges:
+            out.append(f"{self.non_manifold_edges} non-manifold edges")
+        if self.non_manifold_vertices:
+            out.append(f"{self.non_manifold_vertices} non-manifold vertices")
+        if self.self_intersecting_faces:
+            out.append(f"{self.self_intersecting_faces} self-intersecting faces")
+        if not self.volume_mm3 > 0:
+            out.append(f"volume {self.volume_mm3:.6g} mm³ is not positive")
+        if self.bodies != 1:
+            out.append(f"{self.bodies} separate bodies instead of one")
+        return out
+
+
+def measure(mesh: Mesh) -> Verification:
+    """Run pymeshlab's topology, self-intersection and volume measures on ``mesh``."""
+    if len(mesh.faces) == 0:
+        return Verification(0, 0, 0, 0, 0, 0.0, 0, 0, ())
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=mesh.vertices,
+                               face_matrix=mesh.faces.astype(np.int32)))
+    topo = ms.get_topological_measures()
+    ms.compute_selection_by_self_intersections_per_face()
+    bad = np.flatnonzero(ms.current_mesh().face_selection_array())
+    closed = topo["boundary_edges"] == 0 and topo["non_two_manifold_edges"] == 0
+    # pymeshlab reports a volume only for closed meshes.
+    volume = float(ms.get_geometric_measures()["mesh_volume"]) if closed else float("nan")
+    return Verification(
+        triangles=len(mesh.faces),
+        boundary_edges=int(topo["boundary_edges"]),
+        non_manifold_edges=int(topo["non_two_manifold_edges"]),
+        non_manifold_vertices=int(topo["non_two_manifold_vertices"]),
+        self_intersecting_faces=int(len(bad)),
+        volume_mm3=volume,
+        bodies=int(topo["connected_components_number"]),
+        genus=int(topo["genus"]) if closed else -1,
+        bad_faces=tuple(int(i) for i in bad),
+    )
+
+
+def verify(mesh: Mesh) -> Verification:
+    """Measure ``mesh`` and raise :class:`GeometryError` unless it is one closed, clean solid."""
+    v = measure(mesh)
+    if not v.ok:
+        raise GeometryError("the mesh is not printable: " + "; ".join(v.problems()))
+    return v

@@ -1,0 +1,77 @@
+"""A closed triangle mesh as the exporters and checks see it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import manifold3d as m3d
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Mesh:
+    """Indexed triangle mesh in millimetres.
+
+    Attributes
+    ----------
+    vertices : (v, 3) float64
+        Exactly representable in float32, as every file format stores them.
+    faces : (f, 3) int64
+        Counter-clockwise seen from outside.
+    source : (f,) int64
+        Index of the segment (capsule) each triangle came from, -1 if unknown.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    source: np.ndarray
+
+    def __post_init__(self) -> None:
+        f = len(self.faces)
+        if self.vertices.ndim != 2 or self.vertices.shape[1] != 3 or self.vertices.dtype != np.float64:
+            raise ValueError("Mesh.vertices: expected float64 (v, 3)")
+        if self.faces.shape != (f, 3) or self.faces.dtype != np.int64:
+            raise ValueError("Mesh.faces: expected int64 (f, 3)")
+        if self.source.shape != (f,) or self.source.dtype != np.int64:
+            raise ValueError("Mesh.source: expected int64 (f,)")
+        for a in (self.vertices, self.faces, self.source):
+            a.flags.writeable = False
+
+    @property
+    def triangles(self) -> np.ndarray:
+        """(f, 3, 3) float64 corner coordinates."""
+        return self.vertices[self.faces]
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper corner of the bounding box, (3,) float64 each."""
+        return self.vertices.min(axis=0), self.vertices.max(axis=0)
+
+    def volume(self) -> float:
+        """Signed volume in mm³ (positive for an outward-oriented closed mesh)."""
+        t = self.triangles
+        return float(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6.0)
+
+
+def from_manifold(solid: m3d.Manifold, id_to_source: dict[int, int] | None = None) -> Mesh:
+    """The mesh a file reader will see: float32 positions, identical positions welded.
+
+    ``id_to_source`` maps manifold original IDs to segment indices. Triangles that
+    welding collapses to zero area are dropped, as STL readers do.
+    """
+    mm = solid.to_mesh()
+    verts = np.asarray(mm.vert_properties, dtype=np.float32)[:, :3]
+    faces = np.asarray(mm.tri_verts, dtype=np.int64).reshape(-1, 3)
+    run_index = np.asarray(mm.run_index, dtype=np.int64)
+    run_ids = np.asarray(mm.run_original_id, dtype=np.int64)
+    ids = np.repeat(run_ids, np.diff(run_index) // 3)
+    if id_to_source:
+        lookup = np.vectorize(lambda i: id_to_source.get(int(i), -1), otypes=[np.int64])
+        source = lookup(ids) if len(ids) else ids
+    else:
+        source = np.full(len(faces), -1, dtype=np.int64)
+    uniq, inverse = np.unique(verts, axis=0, return_inverse=True)
+    faces = inverse.reshape(-1)[faces]
+    keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])
+    faces, source = faces[keep], source[keep]
+    used, faces = np.unique(faces, return_inverse=True)
+    return Mesh(uniq[used].astype(np.float64), faces.reshape(-1, 3).astype(np.int64), source)

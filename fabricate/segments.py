@@ -1,0 +1,90 @@
+"""The turtle's output: drawn segments as a frozen structure of arrays."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Segments:
+    """Drawn segments, one row each.
+
+    Attributes
+    ----------
+    start, end : (n, 3) float64
+        End points in millimetres.
+    radius : (n,) float64
+        Strand radius in millimetres, > 0.
+    depth : (n,) int64
+        Bracket nesting depth when the segment was drawn (0 = trunk).
+    section : (n,) int64
+        Which radial symmetry copy the segment belongs to (0 .. copies-1).
+    """
+
+    start: np.ndarray
+    end: np.ndarray
+    radius: np.ndarray
+    depth: np.ndarray
+    section: np.ndarray
+
+    def __post_init__(self) -> None:
+        n = len(self.radius)
+        for name, shape, kind in (("start", (n, 3), np.float64), ("end", (n, 3), np.float64),
+                                  ("radius", (n,), np.float64), ("depth", (n,), np.int64),
+                                  ("section", (n,), np.int64)):
+            a = getattr(self, name)
+            if not isinstance(a, np.ndarray) or a.shape != shape or a.dtype != kind:
+                raise ValueError(f"Segments.{name}: expected {kind.__name__} {shape}, "
+                                 f"got {getattr(a, 'dtype', type(a))} {getattr(a, 'shape', '')}")
+            a.flags.writeable = False
+        if n and not (np.all(np.isfinite(self.start)) and np.all(np.isfinite(self.end))):
+            raise ValueError("Segments: non-finite end points")
+        if n and np.any(self.radius <= 0):
+            raise ValueError("Segments: radius must be > 0")
+
+    def __len__(self) -> int:
+        return len(self.radius)
+
+    @property
+    def copies(self) -> int:
+        """Number of radial sections (1 when the figure has no symmetry)."""
+        return int(self.section.max()) + 1 if len(self) else 1
+
+    def select(self, mask: np.ndarray) -> "Segments":
+        """The rows where ``mask`` (n,) bool is true."""
+        return Segments(self.start[mask], self.end[mask], self.radius[mask],
+                        self.depth[mask], self.section[mask])
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper corner, (3,) float64 each, of the capsules' bounding box."""
+        r = self.radius[:, None]
+        lo = np.minimum(self.start - r, self.end - r).min(axis=0)
+        hi = np.maximum(self.start + r, self.end + r).max(axis=0)
+        return lo, hi
+
+
+def rotation_z(degrees: float) -> np.ndarray:
+    """(3, 3) float64 rotation about +z by ``degrees`` (counter-clockwise seen from above)."""
+    a = np.radians(degrees)
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def radial_copies(seg: Segments, copies: int) -> Segments:
+    """``copies`` copies of ``seg`` rotated about the z axis by multiples of 360°/copies.
+
+    Copy ``k`` is rotated by ``k · 360/copies`` degrees and has section ``k``.
+    """
+    if copies == 1:
+        return seg
+    rots = [rotation_z(360.0 * k / copies) for k in range(copies)]
+    n = len(seg)
+    return Segments(
+        start=np.concatenate([seg.start @ r.T for r in rots]),
+        end=np.concatenate([seg.end @ r.T for r in rots]),
+        radius=np.tile(seg.radius, copies),
+        depth=np.tile(seg.depth, copies),
+        section=np.repeat(np.arange(copies, dtype=np.int64), n),
+    )

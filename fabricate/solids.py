@@ -1,0 +1,84 @@
+"""Capsules: one convex solid per segment (a cylinder with hemispherical ends).
+
+Each capsule is the convex hull of two polygonal hemispheres built in the
+segment's own frame, ``sides`` vertices around the axis. The ring of every
+capsule is turned about its axis by its own ``roll`` angle: with one shared
+orientation, parallel overlapping capsules have exactly coplanar facets, and
+their union then carries float-precision slivers that fold over (measured:
+hundreds of self-intersecting faces on the seed flower at n = 4).
+"""
+
+from __future__ import annotations
+
+import math
+
+import manifold3d as m3d
+import numpy as np
+
+from .segments import Segments
+
+MIN_SIDES = 8
+MAX_SIDES = 96
+
+
+def sides_for(radius: np.ndarray, chord_error: float) -> np.ndarray:
+    """Polygon sides so the sagitta ``r (1 - cos(π/n))`` stays within ``chord_error``.
+
+    radius : (n,) float64 -> (n,) int64 in [MIN_SIDES, MAX_SIDES]
+    """
+    ratio = np.clip(1.0 - chord_error / np.asarray(radius, dtype=np.float64), -1.0, 1.0)
+    with np.errstate(divide="ignore"):
+        n = np.ceil(np.pi / np.arccos(ratio))
+    return np.clip(np.nan_to_num(n, posinf=MAX_SIDES), MIN_SIDES, MAX_SIDES).astype(np.int64)
+
+
+def _template(sides: int) -> np.ndarray:
+    """(k, 3) unit hemisphere-pair directions in a local frame (u, v, w), w the axis.
+
+    Rows carry a 4th column: 0 for the start hemisphere, 1 for the end one.
+    """
+    lat = max(1, math.ceil(sides / 4))
+    theta = np.arange(sides) * (2 * np.pi / sides)
+    rows = []
+    for k in range(lat):
+        phi = k * (np.pi / 2) / lat
+        c, s = math.cos(phi), math.sin(phi)
+        ring = np.column_stack([c * np.cos(theta), c * np.sin(theta)])
+        rows.append(np.column_stack([ring, np.full(sides, -s), np.zeros(sides)]))
+        rows.append(np.column_stack([ring, np.full(sides, s), np.ones(sides)]))
+    rows.append(np.array([[0.0, 0.0, -1.0, 0.0], [0.0, 0.0, 1.0, 1.0]]))
+    return np.vstack(rows)
+
+
+_TEMPLATES: dict[int, np.ndarray] = {}
+
+
+def capsule_points(start: np.ndarray, end: np.ndarray, radius: float, sides: int,
+                   roll: float) -> np.ndarray:
+    """(k, 3) float64 vertices of one capsule; its convex hull is the capsule."""
+    t = _TEMPLATES.get(sides)
+    if t is None:
+        t = _TEMPLATES[sides] = _template(sides)
+    d = end - start
+    length = float(np.linalg.norm(d))
+    w = d / length if length > 1e-12 else np.array([0.0, 0.0, 1.0])
+    ref = np.array([1.0, 0.0, 0.0]) if abs(w[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(w, ref)
+    u /= np.linalg.norm(u)
+    v = np.cross(w, u)
+    c, s = math.cos(roll), math.sin(roll)
+    u, v = c * u + s * v, c * v - s * u
+    frame = np.vstack([u, v, w]) * radius
+    pts = t[:, :3] @ frame
+    pts += np.where(t[:, 3:] > 0.5, end, start)
+    return pts
+
+
+def capsules(seg: Segments, chord_error: float, roll: np.ndarray) -> list[m3d.Manifold]:
+    """One manifold per segment, in order; each is an original (its own ID).
+
+    roll : (n,) float64 angle of each capsule's ring about its axis, radians.
+    """
+    sides = sides_for(seg.radius, chord_error)
+    return [m3d.Manifold.hull_points(capsule_points(a, b, float(r), int(k), float(q)))
+            for a, b, r, k, q in zip(seg.start, seg.end, seg.radius, sides, roll)]

@@ -1,0 +1,38 @@
+"""Union of all capsules into one solid: one batched manifold3d boolean per stage.
+
+With radial symmetry only the first section is unioned; its N rotated copies
+are then unioned in a second batched call. That is exactly symmetric (a
+polygonal capsule is not rotation-invariant, so separately built sections
+would differ) and costs one section's union plus the seams.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import manifold3d as m3d
+
+from .errors import GeometryError
+
+
+def solidify(parts: Sequence[m3d.Manifold], copies: int = 1) -> m3d.Manifold:
+    """Union ``parts`` (one section), then its ``copies`` rotations about +z by 360°/copies.
+
+    Raises
+    ------
+    GeometryError
+        manifold3d reports a status other than NoError, or the union is empty.
+    """
+    for i, p in enumerate(parts):
+        if p.status() != m3d.Error.NoError:
+            raise GeometryError(f"capsule {i} is invalid: manifold3d status {p.status().name}")
+    section = m3d.Manifold.batch_boolean(list(parts), m3d.OpType.Add)
+    if copies > 1:
+        section = m3d.Manifold.batch_boolean(
+            [section.rotate((0.0, 0.0, 360.0 * k / copies)) for k in range(copies)],
+            m3d.OpType.Add)
+    if section.status() != m3d.Error.NoError:
+        raise GeometryError(f"the union failed: manifold3d status {section.status().name}")
+    if section.is_empty():
+        raise GeometryError("the union is empty: the figure draws nothing solid")
+    return section
