@@ -22,11 +22,16 @@ MAX_SIDES = 96
 
 
 def sides_for(radius: np.ndarray, chord_error: float) -> np.ndarray:
-    """Polygon sides so the sagitta ``r (1 - cos(π/n))`` stays within ``chord_error``.
+    """Sides around the axis so no facet lies deeper than ``chord_error`` inside the round capsule.
+
+    The deepest point of a cap facet (a quad spanning π/n in longitude and at
+    most that in latitude) lies ``r (1 - cos²(π/n))`` inside the sphere, twice
+    the sagitta of the ring alone.
 
     radius : (n,) float64 -> (n,) int64 in [MIN_SIDES, MAX_SIDES]
     """
-    ratio = np.clip(1.0 - chord_error / np.asarray(radius, dtype=np.float64), -1.0, 1.0)
+    r = np.asarray(radius, dtype=np.float64)
+    ratio = np.sqrt(np.clip(1.0 - chord_error / r, 0.0, 1.0))
     with np.errstate(divide="ignore"):
         n = np.ceil(np.pi / np.arccos(ratio))
     return np.clip(np.nan_to_num(n, posinf=MAX_SIDES), MIN_SIDES, MAX_SIDES).astype(np.int64)

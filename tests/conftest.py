@@ -1,0 +1,65 @@
+"""Shared fixtures and external-tool helpers (PrusaSlicer, lib3mf, trimesh)."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+SAMPLES = sorted((ROOT / "samples").glob("*.toml"))
+
+
+def write_spec(tmp_path: Path, text: str, name: str = "t.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(text, encoding="utf-8")
+    return p
+
+
+MINIMAL = """
+[lsystem]
+axiom = "F"
+iterations = 1
+angle = 30
+rules = ["F -> F[+F]F"]
+"""
+
+
+def prusa_slicer() -> str:
+    """Path of prusa-slicer; skips (or fails, with FABRICATE_REQUIRE_SLICER=1) if absent."""
+    exe = shutil.which("prusa-slicer")
+    if exe is None:
+        if os.environ.get("FABRICATE_REQUIRE_SLICER") == "1":
+            pytest.fail("prusa-slicer is not installed but FABRICATE_REQUIRE_SLICER=1")
+        pytest.skip("prusa-slicer is not installed (apt-get install prusa-slicer); "
+                    "set FABRICATE_REQUIRE_SLICER=1 to make this a failure")
+    return exe
+
+
+def slicer_info(path: Path) -> dict[str, str]:
+    """``prusa-slicer --info`` as a dict (it exits 0 even for broken meshes: parse the text)."""
+    out = subprocess.run([prusa_slicer(), "--info", str(path)], capture_output=True, text=True,
+                         timeout=300)
+    info = dict(re.findall(r"^(\w+)\s*=\s*(.*?)\s*$", out.stdout, flags=re.M))
+    assert info, f"prusa-slicer --info printed nothing usable:\n{out.stdout}\n{out.stderr}"
+    return info
+
+
+def slice_to_gcode(path: Path, build_volume: tuple[float, float, float], tmp: Path) -> Path:
+    """Slice ``path`` on a bed of ``build_volume``; return the G-code path."""
+    x, y, z = build_volume
+    gcode = tmp / (path.stem + path.suffix.replace(".", "_") + ".gcode")
+    out = subprocess.run(
+        [prusa_slicer(), "--export-gcode", "--bed-shape", f"0x0,{x:g}x0,{x:g}x{y:g},0x{y:g}",
+         "--max-print-height", f"{z:g}", "--nozzle-diameter", "0.4", "--layer-height", "0.2",
+         "-o", str(gcode), str(path)],
+        capture_output=True, text=True, timeout=600)
+    log = out.stdout + out.stderr
+    assert out.returncode == 0, log[-2000:]
+    assert "could not fit" not in log.lower(), log[-2000:]
+    assert gcode.is_file() and gcode.stat().st_size > 1000, log[-2000:]
+    return gcode

@@ -1,0 +1,79 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+from conftest import MINIMAL, ROOT, write_spec
+
+
+def run(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "fabricate.cli", *map(str, args)],
+                          capture_output=True, text=True, cwd=cwd, timeout=600)
+
+
+def test_bad_spec_is_one_line_exit_2_no_traceback(tmp_path):
+    p = write_spec(tmp_path, MINIMAL + "[turtle]\nradus = 1\n")
+    r = run("build", p, "--printer", "prusa-mk4", "--out", tmp_path / "out")
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        "error: turtle.radus: unknown key (did you mean 'radius'?); valid keys in [turtle] are "
+        "['heading', 'radius', 'step', 'step_scale', 'up', 'width_scale']"]
+    assert "Traceback" not in r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_unknown_printer_exit_2(tmp_path):
+    p = write_spec(tmp_path, MINIMAL)
+    r = run("build", p, "--printer", "prusa-mk9", "--out", tmp_path / "out")
+    assert r.returncode == 2 and "known printers:" in r.stderr and "prusa-mk4" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_output_path_that_is_a_file(tmp_path):
+    p = write_spec(tmp_path, MINIMAL)
+    (tmp_path / "out").write_text("x")
+    r = run("build", p, "--printer", "prusa-mk4", "--out", tmp_path / "out")
+    assert r.returncode == 2 and "--out:" in r.stderr and "is a file" in r.stderr
+
+
+def test_too_big_for_the_bed_exit_3(tmp_path):
+    p = write_spec(tmp_path, MINIMAL + "[turtle]\nstep = 200\n")
+    r = run("build", p, "--printer", "prusa-mini", "--out", tmp_path / "out")
+    assert r.returncode == 3
+    assert "larger than the Original Prusa MINI+ build volume 180 × 180 × 180 mm" in r.stderr
+
+
+def test_nothing_drawn_exit_2(tmp_path):
+    p = write_spec(tmp_path, MINIMAL.replace('axiom = "F"', 'axiom = "+f"').replace(
+        '"F -> F[+F]F"', '"f -> ff"'))
+    r = run("build", p, "--printer", "prusa-mk4", "--out", tmp_path / "out")
+    assert r.returncode == 2 and "draws nothing" in r.stderr
+
+
+def test_growth_guard_refuses_before_rewriting(tmp_path):
+    p = write_spec(tmp_path, MINIMAL.replace("iterations = 1", "iterations = 40"))
+    r = run("build", p, "--printer", "prusa-mk4", "--out", tmp_path / "out")
+    assert r.returncode == 2
+    assert "lsystem.iterations: 40 iterations would derive" in r.stderr
+    assert "use at most" in r.stderr
+
+
+def test_build_writes_outputs_and_report(tmp_path):
+    p = write_spec(tmp_path, 'name = "mini"\n' + MINIMAL)
+    r = run("build", p, "--printer", "prusa-mk4", "--out", tmp_path / "o", "--iterations", "2")
+    assert r.returncode == 0, r.stderr
+    names = sorted(x.name for x in (tmp_path / "o").iterdir())
+    assert names == ["mini.3mf", "mini.report.json", "mini.stl"]
+    rep = json.loads((tmp_path / "o" / "mini.report.json").read_text())
+    assert rep["segments"] == 9  # F -> F[+F]F twice: 3² segments
+    assert rep["iterations"] == 2 and rep["watertight"] is True and rep["bodies"] == 1
+    for key in ("triangles", "volume_mm3", "bbox_mm", "seconds"):
+        assert key in rep
+    assert set(rep["seconds"]) >= {"rewrite", "turtle", "union", "export"}
+
+
+def test_profiles_command_lists_printers():
+    r = run("profiles")
+    assert r.returncode == 0
+    assert "prusa-mk4" in r.stdout and "250 × 210 × 220 mm" in r.stdout

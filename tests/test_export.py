@@ -1,0 +1,68 @@
+import io
+
+import lib3mf
+import numpy as np
+import pytest
+import trimesh
+
+from fabricate import export
+from fabricate.mesh import Mesh
+
+
+@pytest.fixture
+def cube() -> Mesh:
+    tm = trimesh.creation.box((10, 20, 30))
+    return Mesh(np.asarray(tm.vertices, np.float64), np.asarray(tm.faces, np.int64),
+                np.full(len(tm.faces), -1, np.int64))
+
+
+def test_stl_is_binary_and_read_back_by_trimesh(cube):
+    data = export.stl_bytes(cube)
+    assert len(data) == 84 + 50 * 12
+    tm = trimesh.load(io.BytesIO(data), file_type="stl")
+    assert tm.is_watertight and tm.is_winding_consistent
+    assert tm.volume == pytest.approx(6000.0)
+    np.testing.assert_allclose(tm.extents, [10, 20, 30])
+
+
+def read_3mf_strict(data: bytes, tmp_path):
+    path = tmp_path / "x.3mf"
+    path.write_bytes(data)
+    wrapper = lib3mf.get_wrapper()
+    model = wrapper.CreateModel()
+    reader = model.QueryReader("3mf")
+    reader.SetStrictModeActive(True)
+    reader.ReadFromFile(str(path))
+    warnings = [reader.GetWarning(i) for i in range(reader.GetWarningCount())]
+    return model, warnings
+
+
+def test_3mf_passes_lib3mf_strict_mode(cube, tmp_path):
+    data = export.threemf_bytes(cube, "cube", {"Application": "fabricate test", "spec_sha256": "ab"})
+    model, warnings = read_3mf_strict(data, tmp_path)
+    assert warnings == []
+    assert model.GetUnit() == lib3mf.ModelUnit.MilliMeter
+    objs = model.GetMeshObjects()
+    assert objs.MoveNext()
+    obj = objs.GetCurrentMeshObject()
+    assert obj.GetTriangleCount() == 12 and obj.GetVertexCount() == 8
+    assert obj.IsManifoldAndOriented()
+    meta = model.GetMetaDataGroup()
+    names = {meta.GetMetaData(i).GetName(): meta.GetMetaData(i).GetValue()
+             for i in range(meta.GetMetaDataCount())}
+    assert names["Title"] == "cube" and names["Application"] == "fabricate test"
+    assert names["spec_sha256"] == "ab"
+
+
+def test_atomic_write_keeps_the_old_file_on_failure(tmp_path, monkeypatch):
+    target = tmp_path / "a.stl"
+    target.write_bytes(b"old")
+
+    def boom(*a, **k):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(export.os, "replace", boom)
+    with pytest.raises(OSError):
+        export.atomic_write(target, b"new")
+    assert target.read_bytes() == b"old"
+    assert [p.name for p in tmp_path.iterdir()] == ["a.stl"]

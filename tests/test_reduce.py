@@ -1,0 +1,54 @@
+import manifold3d as m3d
+import numpy as np
+
+from fabricate import reduce, solids, union
+from fabricate.segments import Segments
+
+
+def seg_of(starts, ends, radius=1.0, depth=None):
+    n = len(starts)
+    return Segments(np.asarray(starts, float), np.asarray(ends, float), np.full(n, radius),
+                    np.zeros(n, np.int64) if depth is None else np.asarray(depth, np.int64),
+                    np.zeros(n, np.int64))
+
+
+def test_straight_run_becomes_one_segment():
+    s = seg_of([[0, 0, 0], [1, 0, 0], [2, 0, 0]], [[1, 0, 0], [2, 0, 0], [3, 0, 0]])
+    m = reduce.merge_chains(s)
+    assert len(m) == 1
+    assert m.start.tolist() == [[0, 0, 0]] and m.end.tolist() == [[3, 0, 0]]
+
+
+def test_branch_point_still_merges_the_straight_line_but_keeps_the_branch():
+    # F[+F]F: the two trunk segments are collinear, the branch is not.
+    s = seg_of([[0, 0, 0], [1, 0, 0], [1, 0, 0]], [[1, 0, 0], [1, 1, 0], [2, 0, 0]], depth=[0, 1, 0])
+    m = reduce.merge_chains(s)
+    assert len(m) == 2
+    assert sorted(map(tuple, m.end.tolist())) == [(1, 1, 0), (2, 0, 0)]
+
+
+def test_ambiguous_continuations_are_not_merged():
+    s = seg_of([[0, 0, 0], [1, 0, 0], [1, 0, 0]], [[1, 0, 0], [2, 0, 0], [2, 0, 0]])
+    assert len(reduce.merge_chains(s)) == 3
+
+
+def test_different_radius_or_turn_breaks_the_chain():
+    s = Segments(np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0.0]]), np.array([[1, 0, 0], [2, 0, 0], [2, 1, 0.0]]),
+                 np.array([1.0, 0.5, 0.5]), np.zeros(3, np.int64), np.zeros(3, np.int64))
+    assert len(reduce.merge_chains(s)) == 3
+
+
+def test_merging_keeps_the_union_volume():
+    rng = np.random.default_rng(3)
+    pts = np.cumsum(rng.normal(size=(6, 3)), axis=0)
+    # A random polyline, every edge cut into three collinear pieces.
+    starts, ends = [], []
+    for a, b in zip(pts[:-1], pts[1:]):
+        for k in range(3):
+            starts.append(a + (b - a) * k / 3)
+            ends.append(a + (b - a) * (k + 1) / 3)
+    s = seg_of(starts, ends, radius=0.4)
+    m = reduce.merge_chains(s)
+    assert len(m) == 5
+    vol = [union.solidify(solids.capsules(x, 0.02, np.zeros(len(x)))).volume() for x in (s, m)]
+    assert abs(vol[0] - vol[1]) <= 1e-6 * vol[0]

@@ -1,0 +1,62 @@
+import math
+
+import manifold3d as m3d
+import numpy as np
+import pytest
+
+from fabricate.solids import capsule_points, capsules, sides_for
+from fabricate.segments import Segments
+
+
+def seg_of(starts, ends, radius):
+    n = len(starts)
+    return Segments(np.asarray(starts, float), np.asarray(ends, float), np.full(n, float(radius)),
+                    np.zeros(n, np.int64), np.zeros(n, np.int64))
+
+
+@pytest.mark.parametrize("r, tol", [(0.3, 0.02), (1.0, 0.02), (5.0, 0.01)])
+def test_sides_keep_chord_error_within_tolerance(r, tol):
+    n = int(sides_for(np.array([r]), tol)[0])
+    assert r * (1 - math.cos(math.pi / n) ** 2) <= tol
+    assert n == 8 or r * (1 - math.cos(math.pi / (n - 1)) ** 2) > tol  # no more sides than needed
+
+
+@pytest.mark.parametrize("r, tol", [(0.3, 0.02), (1.0, 0.02), (5.0, 0.01)])
+def test_capsule_surface_is_within_tolerance_of_the_round_capsule(r, tol):
+    # Every facet plane of the hull is at least r - tol from the axis segment, so the
+    # polytope holds the round capsule shrunk by tol (and lies inside the round one).
+    a, b = np.zeros(3), np.array([3.0, 1.0, -2.0])
+    cap = capsules(seg_of([a], [b], r), tol, np.array([0.4]))[0]
+    mesh = cap.to_mesh64()
+    v = np.asarray(mesh.vert_properties)[:, :3]
+    t = v[np.asarray(mesh.tri_verts)]
+    n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    # distance from each facet plane to the nearer of the two end centres (the deepest inside)
+    offset = np.einsum("ij,ij->i", n, t[:, 0])
+    depth = np.maximum(n @ a, n @ b)
+    assert np.all(offset - depth >= r - tol - 1e-9)
+
+
+def test_capsule_is_close_to_the_round_capsule():
+    r, length, tol = 1.0, 10.0, 0.02
+    caps = capsules(seg_of([[0, 0, 0]], [[length, 0, 0]], r), tol, np.zeros(1))
+    exact = math.pi * r * r * length + 4 / 3 * math.pi * r ** 3
+    v = caps[0].volume()
+    assert v < exact  # inscribed polytope
+    assert v > exact * (1 - 2 * tol / r) ** 2 * 0.99
+
+
+def test_capsule_points_lie_on_the_round_capsule():
+    a, b, r = np.array([1.0, 2, 3]), np.array([4.0, -1, 5]), 0.7
+    p = capsule_points(a, b, r, 12, 0.3)
+    d = b - a
+    t = np.clip((p - a) @ d / (d @ d), 0, 1)
+    dist = np.linalg.norm(p - (a + t[:, None] * d), axis=1)
+    np.testing.assert_allclose(dist, r, atol=1e-12)
+
+
+def test_zero_length_segment_gives_a_ball():
+    caps = capsules(seg_of([[0, 0, 0]], [[0, 0, 0]], 1.0), 0.02, np.zeros(1))
+    assert caps[0].status() == m3d.Error.NoError
+    assert caps[0].volume() == pytest.approx(4 / 3 * math.pi, rel=0.05)
