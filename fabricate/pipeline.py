@@ -20,8 +20,8 @@ from . import __version__, checks, export, finish, lsystem, reduce, report, soli
 from .errors import FabricateError, GeometryError, SpecError
 from .mesh import Mesh, from_manifold
 from .profiles import Profile, Tolerances
-from .segments import Segments, radial_copies
-from .spec import Spec
+from .segments import Polygons, Segments, radial_copies, radial_polygons
+from .spec import MAX_ITERATIONS, Spec
 
 # A build that would rewrite into more modules than this is refused before it starts.
 MAX_MODULES = 20_000_000
@@ -58,24 +58,46 @@ class _Stages:
             self.progress(name, "done", dt)
 
 
-def derive(spec: Spec, max_modules: int = MAX_MODULES) -> str:
-    """The rewritten module string, refused early if it would exceed ``max_modules``."""
+def derive(spec: Spec, max_modules: int = MAX_MODULES) -> tuple[lsystem.Modules, int]:
+    """The rewritten module string and the iteration count it took.
+
+    With ``iterations = "auto"`` rewriting stops before the shortest drawn
+    segment would fall below ``turtle.min_step`` (or the module limit be passed).
+    """
     ls = spec.lsystem
-    predicted = sum(lsystem.predict_counts(ls.axiom, ls.rules, ls.iterations).values())
-    if predicted > max_modules:
-        safe = max((n for n in range(ls.iterations)
-                    if sum(lsystem.predict_counts(ls.axiom, ls.rules, n).values()) <= max_modules),
-                   default=0)
-        raise SpecError(f"lsystem.iterations: {ls.iterations} iterations would derive "
-                        f"{predicted:,} modules, more than the limit of {max_modules:,}; "
-                        f"use at most {safe} iterations")
-    return lsystem.rewrite(ls.axiom, ls.rules, ls.iterations)
+    if ls.iterations is not None:
+        return lsystem.rewrite(ls.axiom, ls.grammar, ls.iterations, ls.seed, max_modules), \
+            ls.iterations
+    gen = lsystem.derivations(ls.axiom, ls.grammar, ls.seed, max_modules)
+    mods, n = next(gen), 0
+    if _shortest_step(mods, spec, 0) < spec.turtle.min_step:
+        raise SpecError(f"turtle.min_step: {spec.turtle.min_step:g} mm is longer than the "
+                        "axiom's own segments; lower it")
+    while n < MAX_ITERATIONS:
+        try:
+            nxt = next(gen)
+        except lsystem.GrowthLimit:
+            break
+        if _shortest_step(nxt, spec, n + 1) < spec.turtle.min_step:
+            break
+        mods, n = nxt, n + 1
+    return mods, n
 
 
-def draw(spec: Spec) -> Segments:
-    """All drawn segments, every symmetry section included (what the report counts)."""
-    base = turtle.interpret(derive(spec), spec.turtle, spec.lsystem.angle, spec.lsystem.iterations)
-    return radial_copies(base, spec.copies)
+def _shortest_step(mods: lsystem.Modules, spec: Spec, n: int) -> float:
+    """Length of the shortest F/G the turtle would draw from ``mods`` at iteration ``n``."""
+    bare = spec.turtle.step * spec.turtle.step_scale ** n
+    if isinstance(mods, str):
+        return bare if ("F" in mods or "G" in mods) else float("inf")
+    lengths = [abs(a[0]) if a else bare for s, a in mods if s == "F" or s == "G"]
+    return min(lengths, default=float("inf"))
+
+
+def draw(spec: Spec) -> tuple[Segments, Polygons, int]:
+    """The turtle's figure for one section, and the iteration count used."""
+    mods, n = derive(spec)
+    seg, poly = turtle.interpret(mods, spec.turtle, spec.lsystem.angle, n)
+    return seg, poly, n
 
 
 def build(spec: Spec, profile: Profile, out_dir: Path | None,
@@ -86,32 +108,38 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
     out_dir = _prepare_out_dir(out_dir) if out_dir is not None else None
 
     with stage("rewrite"):
-        modules = derive(spec)
+        modules, iterations = derive(spec)
     with stage("turtle"):
-        base = turtle.interpret(modules, spec.turtle, spec.lsystem.angle, spec.lsystem.iterations)
+        base, poly = turtle.interpret(modules, spec.turtle, spec.lsystem.angle, iterations)
         del modules
-    if len(base) == 0:
+    if len(base) == 0 and len(poly) == 0:
         raise SpecError("lsystem: the derived string draws nothing (it has no F or G); "
                         "add an F to the axiom or the rules")
     drawn = len(base) * spec.copies
-    thin = base.radius < tol.min_radius
     with stage("reduce"):
+        scale = 1.0
+        if spec.size > 0:
+            scale = fit_scale(base, poly, spec.copies, spec.size, tol.min_radius)
+            base, poly = base.scaled(scale), poly.scaled(scale)
+        thin = base.radius < tol.min_radius
         if thin.any():
             base = replace(base, radius=np.maximum(base.radius, tol.min_radius))
         reduced = reduce.merge_chains(base)
-    lo, hi = radial_copies(reduced, spec.copies).bounds()
+    lo, hi = _bounds(reduced, poly, spec.copies)
     finish.check_fits(hi - lo, tol.build_volume, profile.name)
 
     with stage("union"):
         solid, mesh, verification, attempts, simplified = _solidify_verified(
-            reduced, spec.copies, tol)
+            reduced, poly, spec.copies, tol, thickness=2.0 * tol.min_radius)
 
     rep: dict[str, Any] = {
         "name": spec.name,
         "fabricate": __version__,
         "printer": profile.id,
-        "iterations": spec.lsystem.iterations,
+        "iterations": iterations,
         "segments": drawn,
+        "polygons": len(poly) * spec.copies,
+        "scale": scale,
         "capsules": len(reduced) * spec.copies,
         "thickened": int(thin.sum()) * spec.copies,
         "triangles": verification.triangles,
@@ -149,18 +177,61 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
     return Built(mesh, rep, tuple(outputs))
 
 
-def _solidify_verified(seg: Segments, copies: int, tol: Tolerances):
+def fit_scale(seg: Segments, poly: Polygons, copies: int, size: float,
+              min_radius: float) -> float:
+    """The factor that makes the largest dimension ``size`` once radii are thickened.
+
+    Thickening to ``min_radius`` happens after scaling and adds to the bounds, so
+    the extent is monotonic but not linear in the factor: bisect.
+    """
+    def extent(f: float) -> float:
+        s = replace(seg.scaled(f), radius=np.maximum(seg.radius * f, min_radius))
+        lo, hi = _bounds(s, poly.scaled(f), copies)
+        return float(np.max(hi - lo))
+
+    lo_f, hi_f = 0.0, 1.0
+    while extent(hi_f) < size:
+        hi_f *= 2.0
+        if hi_f > 1e12:
+            break
+    if extent(0.0) >= size:
+        raise GeometryError(f"print.size: {size:g} mm is smaller than the thickest strand "
+                            f"allows ({2 * min_radius:g} mm); choose a larger size")
+    for _ in range(100):
+        mid = (lo_f + hi_f) / 2.0
+        if extent(mid) < size:
+            lo_f = mid
+        else:
+            hi_f = mid
+    return (lo_f + hi_f) / 2.0
+
+
+def _bounds(seg: Segments, poly: Polygons, copies: int) -> tuple[np.ndarray, np.ndarray]:
+    """Bounding box (lo, hi) of the whole figure, every section included."""
+    boxes = []
+    if len(seg):
+        boxes.append(radial_copies(seg, copies).bounds())
+    if len(poly):
+        boxes.append(radial_polygons(poly, copies).bounds())
+    return (np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0))
+
+
+def _solidify_verified(seg: Segments, poly: Polygons, copies: int, tol: Tolerances,
+                       thickness: float):
     """Union, simplify, place and verify; re-roll capsules that produced bad faces.
 
     Returns (manifold, mesh, verification, attempts, simplified).
     """
     rng = np.random.default_rng(ROLL_SEED)
     roll = rng.uniform(0.0, 2.0 * np.pi, len(seg))
+    plate_parts, _ = solids.plates(poly, thickness)
     last: checks.Verification | None = None
     for attempt in range(1, MAX_ATTEMPTS + 1):
         parts = solids.capsules(seg, tol.chord_error, roll)
         id_to_source = {p.original_id(): i for i, p in enumerate(parts)}
-        exact = union.solidify(parts, copies)
+        for k, p in enumerate(plate_parts):
+            id_to_source[p.original_id()] = len(parts) + k
+        exact = union.solidify(parts + plate_parts, copies)
         exact = finish.place(exact, tol.build_volume)
         for simplified, candidate in ((True, finish.simplify(exact, tol.chord_error)),
                                       (False, exact)):
@@ -172,7 +243,7 @@ def _solidify_verified(seg: Segments, copies: int, tol: Tolerances):
         # Near-coplanar facets of overlapping capsules leave float-precision folds:
         # turn the capsules involved to other angles and union again.
         involved = np.unique(mesh.source[list(v.bad_faces)])
-        involved = involved[involved >= 0]
+        involved = involved[(involved >= 0) & (involved < len(seg))]
         if v.problems() != [f"{v.self_intersecting_faces} self-intersecting faces"] or not len(involved):
             break
         roll = roll.copy()

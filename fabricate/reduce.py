@@ -35,7 +35,8 @@ def merge_chains(seg: Segments) -> Segments:
     qdir = np.round(u / _ANGLE_EPS).astype(np.int64)
 
     def key(p: np.ndarray, i: int) -> tuple:
-        return (p[0], p[1], p[2], *qdir[i], seg.radius[i], seg.depth[i], seg.section[i])
+        return (p[0], p[1], p[2], *qdir[i], seg.radius[i], seg.depth[i], seg.section[i],
+                seg.color[i])
 
     starts: dict[tuple, list[int]] = {}
     for i in np.flatnonzero(ok):
@@ -62,4 +63,4 @@ def merge_chains(seg: Segments) -> Segments:
         last.append(j)
     keep_a, last_a = np.array(keep, dtype=np.int64), np.array(last, dtype=np.int64)
     return Segments(seg.start[keep_a], seg.end[last_a], seg.radius[keep_a],
-                    seg.depth[keep_a], seg.section[keep_a])
+                    seg.depth[keep_a], seg.section[keep_a], seg.color[keep_a])

@@ -15,7 +15,7 @@ import math
 import manifold3d as m3d
 import numpy as np
 
-from .segments import Segments
+from .segments import Polygons, Segments
 
 MIN_SIDES = 8
 MAX_SIDES = 96
@@ -87,3 +87,33 @@ def capsules(seg: Segments, chord_error: float, roll: np.ndarray) -> list[m3d.Ma
     sides = sides_for(seg.radius, chord_error)
     return [m3d.Manifold.hull_points(capsule_points(a, b, float(r), int(k), float(q)))
             for a, b, r, k, q in zip(seg.start, seg.end, seg.radius, sides, roll)]
+
+
+def plates(poly: Polygons, thickness: float) -> tuple[list[m3d.Manifold], list[int]]:
+    """Each polygon as a plate ``thickness`` mm thick, centred on the polygon's plane.
+
+    A polygon (convex or not, planar or nearly) is fanned from its centroid into
+    triangles; each becomes a convex prism, and the plate is their union.
+    Polygons with no area give nothing.
+
+    Returns the prisms and, for each, the index of its polygon.
+    """
+    parts: list[m3d.Manifold] = []
+    owner: list[int] = []
+    for i, pts in enumerate(poly):
+        c = pts.mean(axis=0)
+        nxt = np.roll(pts, -1, axis=0)
+        normal = np.cross(pts - c, nxt - c).sum(axis=0)  # Newell: twice the vector area
+        area2 = float(np.linalg.norm(normal))
+        if area2 <= 1e-12:
+            continue
+        off = normal / area2 * (thickness / 2.0)
+        for a, b in zip(pts, nxt):
+            if float(np.linalg.norm(np.cross(a - c, b - c))) <= 1e-12:
+                continue
+            hull = m3d.Manifold.hull_points(
+                np.vstack([c + off, a + off, b + off, c - off, a - off, b - off]))
+            if not hull.is_empty():
+                parts.append(hull)
+                owner.append(i)
+    return parts, owner

@@ -10,12 +10,13 @@ from __future__ import annotations
 import math
 import re
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from .errors import SpecError, closest
-from .lsystem import Rule, check_brackets, parse_rules
+from .expr import FUNCTIONS, constant
+from .lsystem import Grammar, Modules, parse_axiom, parse_grammar
 
 FORMATS = ("stl", "3mf")
 MAX_COPIES = 360
@@ -25,11 +26,12 @@ _SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
 
 @dataclass(frozen=True)
 class LSystem:
-    axiom: str
-    iterations: int
+    axiom: Modules
+    iterations: int | None  # None: "auto", iterate while segments stay >= turtle.min_step
     angle: float
-    rules: tuple[Rule, ...]
+    grammar: Grammar
     seed: int
+    constants: dict[str, float]
 
 
 @dataclass(frozen=True)
@@ -40,6 +42,9 @@ class Turtle:
     width_scale: float
     heading: tuple[float, float, float]
     up: tuple[float, float, float]
+    tropism: tuple[float, float, float]
+    elasticity: float
+    min_step: float
 
 
 @dataclass(frozen=True)
@@ -48,24 +53,29 @@ class Spec:
     lsystem: LSystem
     turtle: Turtle
     copies: int
+    size: float  # largest dimension after scaling, mm; 0 keeps the drawn size
     formats: tuple[str, ...]
     source: str  # the spec's text, for the report's hash
 
-    def with_iterations(self, iterations: int) -> "Spec":
-        """The same spec rewritten ``iterations`` times (the CLI's ``--iterations``)."""
-        _check_iterations(iterations, "--iterations")
-        ls = LSystem(self.lsystem.axiom, iterations, self.lsystem.angle,
-                     self.lsystem.rules, self.lsystem.seed)
-        return Spec(self.name, ls, self.turtle, self.copies, self.formats, self.source)
+    def with_iterations(self, iterations: int | None) -> "Spec":
+        """The same spec rewritten ``iterations`` times (None: auto), the CLI's ``--iterations``."""
+        if iterations is not None:
+            _check_iterations(iterations, "--iterations")
+        elif self.turtle.min_step <= 0:
+            raise SpecError("--iterations auto needs turtle.min_step > 0")
+        return replace(self, lsystem=replace(self.lsystem, iterations=iterations))
 
 
 # key -> default; a default of ... means required.
 _SCHEMA: dict[str, dict[str, Any]] = {
     "": {"name": None},
-    "lsystem": {"axiom": ..., "iterations": ..., "angle": 90.0, "seed": 0, "rules": []},
+    "lsystem": {"axiom": ..., "iterations": ..., "angle": 90.0, "seed": 0, "rules": [],
+                "ignore": "", "define": {}},
     "turtle": {"step": 10.0, "step_scale": 1.0, "radius": 1.0, "width_scale": 0.7,
-               "heading": [0.0, 0.0, 1.0], "up": [1.0, 0.0, 0.0]},
+               "heading": [0.0, 0.0, 1.0], "up": [1.0, 0.0, 0.0],
+               "tropism": [0.0, 0.0, -1.0], "elasticity": 0.0, "min_step": 0.0},
     "symmetry": {"copies": 1},
+    "print": {"size": 0.0},
     "output": {"formats": list(FORMATS)},
 }
 MAX_ITERATIONS = 64
@@ -118,22 +128,27 @@ def loads(text: str, default_name: str = "spec") -> Spec:
                 "and '-' only (outputs are always written inside the output folder)")
 
     ls = values["lsystem"]
-    axiom = _string(ls["axiom"], "lsystem.axiom")
-    if not axiom.strip():
+    constants = _defines(ls["define"])
+    axiom_text = _string(ls["axiom"], "lsystem.axiom")
+    if not axiom_text.strip():
         raise SpecError("lsystem.axiom: is empty; give the starting string, e.g. axiom = \"F\"")
-    axiom = "".join(axiom.split())
-    check_brackets(axiom, "lsystem.axiom")
-    iterations = _int(ls["iterations"], "lsystem.iterations")
-    _check_iterations(iterations, "lsystem.iterations")
+    axiom = parse_axiom(axiom_text, constants)
+    if ls["iterations"] == "auto":
+        iterations = None
+    else:
+        iterations = _int(ls["iterations"], "lsystem.iterations")
+        _check_iterations(iterations, "lsystem.iterations")
     rules_raw = ls["rules"]
     if not isinstance(rules_raw, list) or not all(isinstance(r, str) for r in rules_raw):
         raise SpecError("lsystem.rules: must be a list of strings such as \"F -> F[+F]F\"")
+    ignore = _string(ls["ignore"], "lsystem.ignore")
     lsystem = LSystem(
         axiom=axiom,
         iterations=iterations,
         angle=_float(ls["angle"], "lsystem.angle"),
-        rules=parse_rules(rules_raw),
+        grammar=parse_grammar(rules_raw, constants, "".join(ignore.split())),
         seed=_int(ls["seed"], "lsystem.seed"),
+        constants=constants,
     )
 
     tu = values["turtle"]
@@ -150,7 +165,13 @@ def loads(text: str, default_name: str = "spec") -> Spec:
         width_scale=_positive(tu["width_scale"], "turtle.width_scale"),
         heading=h,
         up=u,
+        tropism=_vector(tu["tropism"], "turtle.tropism", allow_zero=True),
+        elasticity=_float(tu["elasticity"], "turtle.elasticity"),
+        min_step=_nonnegative(tu["min_step"], "turtle.min_step"),
     )
+    if iterations is None and turtle.min_step <= 0:
+        raise SpecError('lsystem.iterations: "auto" needs turtle.min_step > 0 (iterate until '
+                        "the shortest segment would fall below it)")
 
     copies = _int(values["symmetry"]["copies"], "symmetry.copies")
     if not 1 <= copies <= MAX_COPIES:
@@ -164,7 +185,25 @@ def loads(text: str, default_name: str = "spec") -> Spec:
         if f not in FORMATS:
             raise SpecError(f"output.formats: unknown format '{f}'{closest(f, FORMATS)}; "
                             f"valid formats are {list(FORMATS)}")
-    return Spec(name, lsystem, turtle, copies, tuple(dict.fromkeys(formats)), text)
+    size = _nonnegative(values["print"]["size"], "print.size")
+    return Spec(name, lsystem, turtle, copies, size, tuple(dict.fromkeys(formats)), text)
+
+
+def _defines(table: Any) -> dict[str, float]:
+    """``[lsystem.define]``: numbers, or expressions over the constants defined before them."""
+    if not isinstance(table, dict):
+        raise SpecError("lsystem.define: must be a table of name = number")
+    out: dict[str, float] = {}
+    for key, v in table.items():
+        where = f"lsystem.define.{key}"
+        if not key.isidentifier() or key in FUNCTIONS or key in ("and", "or", "not"):
+            raise SpecError(f"{where}: '{key}' cannot be a constant name (use letters, digits "
+                            "and _, not a function name)")
+        if isinstance(v, str):
+            out[key] = constant(v, out, where)
+        else:
+            out[key] = _float(v, where)
+    return out
 
 
 def _check_iterations(n: int, key: str) -> None:
@@ -229,11 +268,18 @@ def _positive(v: Any, key: str) -> float:
     return x
 
 
-def _vector(v: Any, key: str) -> tuple[float, float, float]:
+def _nonnegative(v: Any, key: str) -> float:
+    x = _float(v, key)
+    if x < 0:
+        raise SpecError(f"{key}: must be 0 or more, not {v}")
+    return x
+
+
+def _vector(v: Any, key: str, allow_zero: bool = False) -> tuple[float, float, float]:
     if not isinstance(v, list) or len(v) != 3:
         raise SpecError(f"{key}: must be a list of three numbers, such as [0, 0, 1]")
     x, y, z = (_float(c, key) for c in v)
-    if x * x + y * y + z * z < 1e-18:
+    if not allow_zero and x * x + y * y + z * z < 1e-18:
         raise SpecError(f"{key}: must not be the zero vector")
     return (x, y, z)
 

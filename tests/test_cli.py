@@ -18,7 +18,8 @@ def test_bad_spec_is_one_line_exit_2_no_traceback(tmp_path):
     assert r.returncode == 2
     assert r.stderr.strip().splitlines() == [
         "error: turtle.radus: unknown key (did you mean 'radius'?); valid keys in [turtle] are "
-        "['heading', 'radius', 'step', 'step_scale', 'up', 'width_scale']"]
+        "['elasticity', 'heading', 'min_step', 'radius', 'step', 'step_scale', 'tropism', 'up', "
+        "'width_scale']"]
     assert "Traceback" not in r.stderr
     assert not (tmp_path / "out").exists()
 
