@@ -23,7 +23,7 @@ class Verification:
     volume_mm3: float
     bodies: int
     genus: int
-    bad_faces: tuple[int, ...]  # indices of self-intersecting faces, for diagnosis
+    bad_faces: tuple[int, ...]  # faces that cross others or touch a non-manifold edge/vertex
 
     @property
     def watertight(self) -> bool:
@@ -62,7 +62,15 @@ def measure(mesh: Mesh) -> Verification:
                                face_matrix=mesh.faces.astype(np.int32)))
     topo = ms.get_topological_measures()
     ms.compute_selection_by_self_intersections_per_face()
-    bad = np.flatnonzero(ms.current_mesh().face_selection_array())
+    crossing = np.flatnonzero(ms.current_mesh().face_selection_array())
+    bad = crossing
+    if topo["non_two_manifold_edges"] or topo["non_two_manifold_vertices"]:
+        ms.compute_selection_by_non_manifold_edges_per_face()
+        faces = np.flatnonzero(ms.current_mesh().face_selection_array())
+        ms.compute_selection_by_non_manifold_per_vertex()
+        verts = np.flatnonzero(ms.current_mesh().vertex_selection_array())
+        at_verts = np.flatnonzero(np.isin(mesh.faces, verts).any(axis=1))
+        bad = np.union1d(np.union1d(crossing, faces), at_verts)
     closed = topo["boundary_edges"] == 0 and topo["non_two_manifold_edges"] == 0
     # pymeshlab reports a volume only for closed meshes.
     volume = float(ms.get_geometric_measures()["mesh_volume"]) if closed else float("nan")
@@ -71,7 +79,7 @@ def measure(mesh: Mesh) -> Verification:
         boundary_edges=int(topo["boundary_edges"]),
         non_manifold_edges=int(topo["non_two_manifold_edges"]),
         non_manifold_vertices=int(topo["non_two_manifold_vertices"]),
-        self_intersecting_faces=int(len(bad)),
+        self_intersecting_faces=int(len(crossing)),
         volume_mm3=volume,
         bodies=int(topo["connected_components_number"]),
         genus=int(topo["genus"]) if closed else -1,

@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import sys
 import traceback
+from collections import Counter
 from pathlib import Path
 from typing import Optional
 
 import typer
 
-from . import __version__, pipeline, profiles, spec as spec_mod
+from . import __version__, lsystem, pipeline, profiles, turtle
+from . import spec as spec_mod
 from .errors import FabricateError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
@@ -47,17 +49,16 @@ def build(
     printer: str = typer.Option(..., "--printer", "-p",
                                 help="Printer profile name (see `fabricate profiles`) or path."),
     out: Path = typer.Option(Path("out"), "--out", "-o", help="Folder for the outputs."),
-    iterations: Optional[int] = typer.Option(None, "--iterations", "-n",
-                                             help="Override lsystem.iterations."),
+    iterations: Optional[str] = typer.Option(None, "--iterations", "-n",
+                                             help="Override lsystem.iterations (a number or auto)."),
 ) -> None:
     """Build SPEC into a verified STL and 3MF, with a JSON report, in OUT."""
     try:
-        s = spec_mod.load(spec)
-        if iterations is not None:
-            s = s.with_iterations(iterations)
+        s = _with_iterations(spec_mod.load(spec), iterations)
         prof = profiles.load(printer)
-        typer.echo(f"fabricate {__version__}: building {s.name} "
-                   f"(n = {s.lsystem.iterations}) for {prof.name}", err=True)
+        n = "auto" if s.lsystem.iterations is None else s.lsystem.iterations
+        typer.echo(f"fabricate {__version__}: building {s.name} (n = {n}) for {prof.name}",
+                   err=True)
         built = pipeline.build(s, prof, out, progress=_Progress())
     except FabricateError as exc:
         _fail(exc)
@@ -68,6 +69,48 @@ def build(
                f"{r['bodies']} body, watertight")
     for path in built.outputs:
         typer.echo(f"wrote {path}")
+
+
+@app.command()
+def expand(
+    spec: Path = typer.Argument(..., help="The spec (.toml) to rewrite."),
+    iterations: Optional[str] = typer.Option(None, "--iterations", "-n",
+                                             help="Override lsystem.iterations (a number or auto)."),
+    max_modules: int = typer.Option(pipeline.MAX_MODULES, "--max-modules",
+                                    help="Refuse to derive more modules than this."),
+    full: bool = typer.Option(False, "--full", help="Print the whole string, however long."),
+) -> None:
+    """Print the derived string (its ends and module counts when long) and the segment count."""
+    try:
+        s = _with_iterations(spec_mod.load(spec), iterations)
+        mods, n = pipeline.derive(s, max_modules)
+        seg, poly = turtle.interpret(mods, s.turtle, s.lsystem.angle, n)
+    except FabricateError as exc:
+        _fail(exc)
+    text = lsystem.to_text(mods)
+    if full or len(text) <= 2000:
+        typer.echo(text)
+    else:
+        typer.echo(f"{text[:1000]} … {text[-1000:]}")
+    counts = Counter(m if isinstance(m, str) else m[0] for m in mods)
+    typer.echo(f"iterations: {n}")
+    typer.echo(f"modules: {len(mods):,} ("
+               + ", ".join(f"{k} {v:,}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1]))
+               + ")")
+    typer.echo(f"segments: {len(seg) * s.copies:,}"
+               + (f" ({len(seg):,} per section × {s.copies})" if s.copies > 1 else "")
+               + (f", polygons: {len(poly) * s.copies:,}" if len(poly) else ""))
+
+
+def _with_iterations(s: spec_mod.Spec, iterations: Optional[str]) -> spec_mod.Spec:
+    if iterations is None:
+        return s
+    if iterations == "auto":
+        return s.with_iterations(None)
+    try:
+        return s.with_iterations(int(iterations))
+    except ValueError:
+        raise FabricateError(f"--iterations: '{iterations}' is not a whole number or 'auto'") from None
 
 
 @app.command("profiles")

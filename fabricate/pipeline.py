@@ -28,6 +28,9 @@ MAX_MODULES = 20_000_000
 # Re-rolling the capsules whose faces came out self-intersecting (see solids.py).
 MAX_ATTEMPTS = 4
 ROLL_SEED = 20261215
+# Polygons print as plates this many minimum features thick: a leaf tilted against
+# the layers then still gets two perimeters.
+PLATE_FEATURES = 2.0
 
 Progress = Callable[[str, str, float], None]  # (stage, "start" | "done", seconds)
 
@@ -124,13 +127,13 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         thin = base.radius < tol.min_radius
         if thin.any():
             base = replace(base, radius=np.maximum(base.radius, tol.min_radius))
-        reduced = reduce.merge_chains(base)
+        reduced = reduce.merge_collinear(base)
     lo, hi = _bounds(reduced, poly, spec.copies)
     finish.check_fits(hi - lo, tol.build_volume, profile.name)
 
     with stage("union"):
         solid, mesh, verification, attempts, simplified = _solidify_verified(
-            reduced, poly, spec.copies, tol, thickness=2.0 * tol.min_radius)
+            reduced, poly, spec.copies, tol, thickness=PLATE_FEATURES * 2.0 * tol.min_radius)
 
     rep: dict[str, Any] = {
         "name": spec.name,
@@ -184,9 +187,13 @@ def fit_scale(seg: Segments, poly: Polygons, copies: int, size: float,
     Thickening to ``min_radius`` happens after scaling and adds to the bounds, so
     the extent is monotonic but not linear in the factor: bisect.
     """
+    full = radial_copies(seg, copies) if len(seg) else seg
+    pts = radial_polygons(poly, copies).vertices if len(poly) else np.zeros((0, 3))
+
     def extent(f: float) -> float:
-        s = replace(seg.scaled(f), radius=np.maximum(seg.radius * f, min_radius))
-        lo, hi = _bounds(s, poly.scaled(f), copies)
+        r = np.maximum(full.radius * f, min_radius)[:, None]
+        lo = np.vstack([full.start * f - r, full.end * f - r, pts * f]).min(axis=0)
+        hi = np.vstack([full.start * f + r, full.end * f + r, pts * f]).max(axis=0)
         return float(np.max(hi - lo))
 
     lo_f, hi_f = 0.0, 1.0
@@ -240,11 +247,12 @@ def _solidify_verified(seg: Segments, poly: Polygons, copies: int, tol: Toleranc
             if v.ok:
                 return candidate, mesh, v, attempt, simplified
             last = v
-        # Near-coplanar facets of overlapping capsules leave float-precision folds:
-        # turn the capsules involved to other angles and union again.
+        # Near-coplanar facets of overlapping capsules leave float-precision folds
+        # (and, welded in float32, pinched edges): turn the capsules involved to other
+        # angles and union again.
         involved = np.unique(mesh.source[list(v.bad_faces)])
         involved = involved[(involved >= 0) & (involved < len(seg))]
-        if v.problems() != [f"{v.self_intersecting_faces} self-intersecting faces"] or not len(involved):
+        if v.boundary_edges or not len(involved):
             break
         roll = roll.copy()
         roll[involved] = rng.uniform(0.0, 2.0 * np.pi, len(involved))

@@ -1,10 +1,13 @@
 """Reduce the segments before solids are built, without changing the union.
 
-``merge_chains`` joins straight runs: the capsule over a-c is exactly the
-union of the capsules over a-b and b-c when a, b, c are collinear and the
-radius is equal (a capsule is the Minkowski sum of a ball and its segment).
-Fewer, longer capsules mean fewer coincident end caps, which is where unions
-of many capsules produce slivers.
+``merge_collinear`` replaces every set of overlapping or touching segments of
+equal radius on one straight line by one segment over their union: the
+capsule over an interval is exactly the union of the capsules over any
+intervals covering it (a capsule is the Minkowski sum of a ball and its
+segment). That joins straight chains (F F F), removes exact duplicates
+(``F[F]`` drawn twice over) and segments hidden inside longer collinear ones.
+Fewer capsules, and no coincident ones, which is where unions of many
+capsules produce slivers.
 """
 
 from __future__ import annotations
@@ -13,54 +16,77 @@ import numpy as np
 
 from .segments import Segments
 
-# Directions closer than this (radians) count as the same line.
+# Directions closer than this (radians) and lines closer than this (mm) are the same line.
 _ANGLE_EPS = 1e-9
+_OFFSET_EPS = 1e-7
 
 
-def merge_chains(seg: Segments) -> Segments:
-    """Join every unbranched run of collinear, equal-radius, same-colour segments into one.
+def merge_collinear(seg: Segments) -> Segments:
+    """Merge overlapping or touching collinear segments of equal radius into one each.
 
-    A segment continues another when it starts exactly where the other ends,
-    points the same way, and is the only such continuation (and vice versa).
-    Zero-length segments are left as they are.
+    The merged segment keeps the smallest depth and the colour of the segment
+    that starts it; zero-length segments are kept as they are.
     """
     n = len(seg)
     if n < 2:
         return seg
     d = seg.end - seg.start
     length = np.linalg.norm(d, axis=1)
-    ok = length > 0
+    ok = length > 1e-12
     u = np.zeros_like(d)
     u[ok] = d[ok] / length[ok, None]
-    qdir = np.round(u / _ANGLE_EPS).astype(np.int64)
+    # one orientation per line: the first non-zero component positive
+    first = np.argmax(np.abs(u) > 1e-12, axis=1)
+    sign = np.where(u[np.arange(n), first] < 0, -1.0, 1.0)
+    u *= sign[:, None]
+    ta = np.einsum("ij,ij->i", seg.start, u)
+    tb = np.einsum("ij,ij->i", seg.end, u)
+    foot = seg.start - ta[:, None] * u
+    qd = np.round(u / _ANGLE_EPS).astype(np.int64)
+    qf = np.round(foot / _OFFSET_EPS).astype(np.int64)
+    keys = np.column_stack([qd, qf, seg.radius.view(np.int64)])
 
-    def key(p: np.ndarray, i: int) -> tuple:
-        return (p[0], p[1], p[2], *qdir[i], seg.radius[i], seg.depth[i], seg.section[i],
-                seg.color[i])
+    lo_t = np.minimum(ta, tb)
+    hi_t = np.maximum(ta, tb)
+    lo_p = np.where((ta <= tb)[:, None], seg.start, seg.end)
+    hi_p = np.where((ta <= tb)[:, None], seg.end, seg.start)
 
-    starts: dict[tuple, list[int]] = {}
-    for i in np.flatnonzero(ok):
-        starts.setdefault(key(seg.start[i], i), []).append(int(i))
-    ends: dict[tuple, list[int]] = {}
-    for i in np.flatnonzero(ok):
-        ends.setdefault(key(seg.end[i], i), []).append(int(i))
-    nxt = np.full(n, -1, dtype=np.int64)
-    has_prev = np.zeros(n, dtype=bool)
-    for k, js in starts.items():
-        if len(js) == 1 and len(ends.get(k, ())) == 1:
-            i = ends[k][0]
-            if i != js[0]:
-                nxt[i] = js[0]
-                has_prev[js[0]] = True
-    keep, last = [], []
-    for i in range(n):
-        if has_prev[i]:
-            continue
-        j, steps = i, 0
-        while nxt[j] >= 0 and steps < n:
-            j, steps = int(nxt[j]), steps + 1
-        keep.append(i)
-        last.append(j)
-    keep_a, last_a = np.array(keep, dtype=np.int64), np.array(last, dtype=np.int64)
-    return Segments(seg.start[keep_a], seg.end[last_a], seg.radius[keep_a],
-                    seg.depth[keep_a], seg.section[keep_a], seg.color[keep_a])
+    rows_start, rows_end, rows_src, depth = [], [], [], []
+    idx = np.flatnonzero(ok)
+    order = np.lexsort((lo_t[idx], *keys[idx].T[::-1]))
+    idx = idx[order]
+    i = 0
+    while i < len(idx):
+        j = i
+        k0 = keys[idx[i]]
+        while j + 1 < len(idx) and np.array_equal(keys[idx[j + 1]], k0):
+            j += 1
+        group = idx[i:j + 1]  # one line and radius, sorted by where each segment starts
+        cur_first, cur_last, cur_hi, cur_depth = group[0], group[0], hi_t[group[0]], seg.depth[group[0]]
+        for g in group[1:]:
+            if lo_t[g] <= cur_hi + _OFFSET_EPS:
+                if hi_t[g] > cur_hi:
+                    cur_hi, cur_last = hi_t[g], g
+                cur_depth = min(cur_depth, seg.depth[g])
+            else:
+                rows_start.append(lo_p[cur_first])
+                rows_end.append(hi_p[cur_last])
+                rows_src.append(cur_first)
+                depth.append(cur_depth)
+                cur_first, cur_last, cur_hi, cur_depth = g, g, hi_t[g], seg.depth[g]
+        rows_start.append(lo_p[cur_first])
+        rows_end.append(hi_p[cur_last])
+        rows_src.append(cur_first)
+        depth.append(cur_depth)
+        i = j + 1
+    points = np.flatnonzero(~ok)
+    src = np.array(rows_src + list(points), dtype=np.int64)
+    start = np.vstack(rows_start + [seg.start[points]]) if rows_start else seg.start[points]
+    end = np.vstack(rows_end + [seg.end[points]]) if rows_end else seg.end[points]
+    # keep drawing order (stable output for a given input)
+    order = np.argsort(src, kind="stable")
+    return Segments(np.ascontiguousarray(start[order]), np.ascontiguousarray(end[order]),
+                    seg.radius[src][order],
+                    np.concatenate([np.array(depth, dtype=np.int64),
+                                    seg.depth[points]])[order],
+                    seg.section[src][order], seg.color[src][order])

@@ -90,30 +90,37 @@ def capsules(seg: Segments, chord_error: float, roll: np.ndarray) -> list[m3d.Ma
 
 
 def plates(poly: Polygons, thickness: float) -> tuple[list[m3d.Manifold], list[int]]:
-    """Each polygon as a plate ``thickness`` mm thick, centred on the polygon's plane.
+    """Each polygon as one plate ``thickness`` mm thick, centred on the polygon's plane.
 
-    A polygon (convex or not, planar or nearly) is fanned from its centroid into
-    triangles; each becomes a convex prism, and the plate is their union.
+    The polygon (convex or not) is projected onto its best-fit plane (Newell's
+    normal), filled with manifold3d's cross-section (even-odd: a self-crossing
+    outline still gives a valid region), extruded, and moved into place.
     Polygons with no area give nothing.
 
-    Returns the prisms and, for each, the index of its polygon.
+    Returns the plates and, for each, the index of its polygon.
     """
     parts: list[m3d.Manifold] = []
     owner: list[int] = []
     for i, pts in enumerate(poly):
         c = pts.mean(axis=0)
-        nxt = np.roll(pts, -1, axis=0)
-        normal = np.cross(pts - c, nxt - c).sum(axis=0)  # Newell: twice the vector area
-        area2 = float(np.linalg.norm(normal))
-        if area2 <= 1e-12:
+        normal = np.cross(pts - c, np.roll(pts, -1, axis=0) - c).sum(axis=0)  # Newell
+        norm = float(np.linalg.norm(normal))
+        if norm <= 1e-12:
             continue
-        off = normal / area2 * (thickness / 2.0)
-        for a, b in zip(pts, nxt):
-            if float(np.linalg.norm(np.cross(a - c, b - c))) <= 1e-12:
-                continue
-            hull = m3d.Manifold.hull_points(
-                np.vstack([c + off, a + off, b + off, c - off, a - off, b - off]))
-            if not hull.is_empty():
-                parts.append(hull)
-                owner.append(i)
+        w = normal / norm
+        ref = np.array([1.0, 0.0, 0.0]) if abs(w[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        u = np.cross(w, ref)
+        u /= np.linalg.norm(u)
+        v = np.cross(w, u)
+        flat = np.column_stack([(pts - c) @ u, (pts - c) @ v])
+        section = m3d.CrossSection([flat], m3d.FillRule.EvenOdd)
+        if section.area() <= 1e-12:
+            continue
+        plate = section.extrude(thickness).translate((0.0, 0.0, -thickness / 2.0))
+        # columns: images of the local x, y, z axes, then the translation
+        frame = np.column_stack([u, v, w, c])
+        plate = plate.transform(frame)
+        if not plate.is_empty():
+            parts.append(plate)
+            owner.append(i)
     return parts, owner

@@ -14,7 +14,7 @@ def seg_of(starts, ends, radius=1.0, depth=None):
 
 def test_straight_run_becomes_one_segment():
     s = seg_of([[0, 0, 0], [1, 0, 0], [2, 0, 0]], [[1, 0, 0], [2, 0, 0], [3, 0, 0]])
-    m = reduce.merge_chains(s)
+    m = reduce.merge_collinear(s)
     assert len(m) == 1
     assert m.start.tolist() == [[0, 0, 0]] and m.end.tolist() == [[3, 0, 0]]
 
@@ -22,20 +22,29 @@ def test_straight_run_becomes_one_segment():
 def test_branch_point_still_merges_the_straight_line_but_keeps_the_branch():
     # F[+F]F: the two trunk segments are collinear, the branch is not.
     s = seg_of([[0, 0, 0], [1, 0, 0], [1, 0, 0]], [[1, 0, 0], [1, 1, 0], [2, 0, 0]], depth=[0, 1, 0])
-    m = reduce.merge_chains(s)
+    m = reduce.merge_collinear(s)
     assert len(m) == 2
     assert sorted(map(tuple, m.end.tolist())) == [(1, 1, 0), (2, 0, 0)]
 
 
-def test_ambiguous_continuations_are_not_merged():
-    s = seg_of([[0, 0, 0], [1, 0, 0], [1, 0, 0]], [[1, 0, 0], [2, 0, 0], [2, 0, 0]])
-    assert len(reduce.merge_chains(s)) == 3
+def test_duplicates_and_hidden_collinear_segments_are_absorbed():
+    # F[F]F-like: the same segment twice, and one inside a longer one.
+    s = seg_of([[0, 0, 0], [1, 0, 0], [1, 0, 0], [0.2, 0, 0], [5, 0, 0]],
+               [[1, 0, 0], [2, 0, 0], [2, 0, 0], [0.7, 0, 0], [4, 0, 0]])
+    m = reduce.merge_collinear(s)
+    assert sorted(map(tuple, np.sort(np.stack([m.start[:, 0], m.end[:, 0]], 1), 1).tolist())) == [
+        (0, 2), (4, 5)]
+
+
+def test_parallel_but_offset_segments_stay_apart():
+    s = seg_of([[0, 0, 0], [1, 0.5, 0]], [[1, 0, 0], [2, 0.5, 0]])
+    assert len(reduce.merge_collinear(s)) == 2
 
 
 def test_different_radius_or_turn_breaks_the_chain():
     s = Segments(np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0.0]]), np.array([[1, 0, 0], [2, 0, 0], [2, 1, 0.0]]),
                  np.array([1.0, 0.5, 0.5]), np.zeros(3, np.int64), np.zeros(3, np.int64))
-    assert len(reduce.merge_chains(s)) == 3
+    assert len(reduce.merge_collinear(s)) == 3
 
 
 def test_merging_keeps_the_union_volume():
@@ -48,7 +57,7 @@ def test_merging_keeps_the_union_volume():
             starts.append(a + (b - a) * k / 3)
             ends.append(a + (b - a) * (k + 1) / 3)
     s = seg_of(starts, ends, radius=0.4)
-    m = reduce.merge_chains(s)
+    m = reduce.merge_collinear(s)
     assert len(m) == 5
     vol = [union.solidify(solids.capsules(x, 0.02, np.zeros(len(x)))).volume() for x in (s, m)]
     assert abs(vol[0] - vol[1]) <= 1e-6 * vol[0]
