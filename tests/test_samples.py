@@ -1,4 +1,8 @@
-"""Every sample at iterations 1..4 builds to a solid that tools other than ours accept."""
+"""Every sample builds to a solid that tools other than ours accept.
+
+The paper's samples at iterations 1..4; the ABOP samples at reduced iteration
+counts (their full counts run in bench/samples.py, with the figures in the README).
+"""
 
 import json
 
@@ -15,8 +19,20 @@ from test_export import read_3mf_strict
 PRINTER = profiles.load("prusa-mk4")
 
 
-@pytest.fixture(scope="module", params=[(s, n) for s in SAMPLES for n in (1, 2, 3, 4)],
-                ids=lambda p: f"{p[0].stem}-n{p[1]}")
+# Reduced iteration counts for the ABOP samples, each a few seconds at most.
+REDUCED = {"abop-1.24a": 4, "abop-1.24b": 4, "abop-1.24c": 3, "abop-1.24d": 5,
+           "abop-1.24e": 5, "abop-1.24f": 4, "abop-1.19-hilbert": 2, "abop-1.25-bush": 4,
+           "abop-2.6-monopodial": 8, "abop-2.7-sympodial": 8, "abop-2.8-ternary": 4}
+CASES = [(s, n) for s in SAMPLES if s.stem.startswith("seed-") for n in (1, 2, 3, 4)] + [
+    (s, REDUCED[s.stem]) for s in SAMPLES if not s.stem.startswith("seed-")]
+
+
+def test_every_sample_is_covered():
+    assert {s.stem for s in SAMPLES if not s.stem.startswith("seed-")} == set(REDUCED)
+    assert {"seed-flower", "seed-tree"} <= {s.stem for s in SAMPLES}
+
+
+@pytest.fixture(scope="module", params=CASES, ids=lambda p: f"{p[0].stem}-n{p[1]}")
 def built(request, tmp_path_factory):
     path, n = request.param
     out = tmp_path_factory.mktemp(f"{path.stem}-{n}")
