@@ -78,3 +78,30 @@ def test_profiles_command_lists_printers():
     r = run("profiles")
     assert r.returncode == 0
     assert "prusa-mk4" in r.stdout and "250 × 210 × 220 mm" in r.stdout
+
+
+def test_expand_prints_string_counts_and_segments(tmp_path):
+    p = write_spec(tmp_path, MINIMAL + "[symmetry]\ncopies = 2\n")
+    r = run("expand", p, "--iterations", "2")
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert lines[0] == "F[+F]F[+F[+F]F]F[+F]F"
+    assert "iterations: 2" in lines
+    assert "modules: 21 (F 9, [ 4, + 4, ] 4)" in lines
+    assert "segments: 18 (9 per section × 2)" in lines
+
+
+def test_expand_long_string_is_shortened(tmp_path):
+    p = write_spec(tmp_path, MINIMAL)
+    r = run("expand", p, "--iterations", "8")
+    assert r.returncode == 0
+    first = r.stdout.splitlines()[0]
+    assert " … " in first and len(first) < 2100
+    assert "segments: 6,561" in r.stdout
+
+
+def test_expression_injection_is_refused(tmp_path):
+    p = write_spec(tmp_path, '[lsystem]\naxiom = "A(1)"\niterations = 1\n'
+                   "rules = [\"A(x) -> A(__import__('os').system('true'))\"]\n")
+    r = run("build", p, "--printer", "prusa-mk4", "--out", tmp_path / "o")
+    assert r.returncode == 2 and "lsystem.rules[1]" in r.stderr and "Traceback" not in r.stderr

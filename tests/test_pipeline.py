@@ -1,0 +1,55 @@
+import numpy as np
+import pytest
+
+from fabricate import pipeline, profiles, spec
+from fabricate.errors import SpecError
+
+from conftest import MINIMAL
+
+MK4 = profiles.load("prusa-mk4")
+
+
+def test_auto_iterations_stop_before_min_step():
+    s = spec.loads(MINIMAL.replace("iterations = 1", 'iterations = "auto"')
+                   + "[turtle]\nstep = 70\nstep_scale = 0.3333333333333333\nmin_step = 1.0\n")
+    mods, n = pipeline.derive(s)
+    assert n == 3  # 70/27 = 2.6 mm >= 1 mm; 70/81 = 0.86 mm would not be
+    assert mods.count("F") == 3 ** 3
+
+
+def test_auto_iterations_with_parametric_lengths():
+    s = spec.loads('[lsystem]\naxiom = "A(8)"\niterations = "auto"\n'
+                   'rules = ["A(l) -> F(l)[+A(l/2)]A(l/2)"]\n[turtle]\nmin_step = 1.0\n')
+    _, n = pipeline.derive(s)
+    assert n == 4  # F(8), F(4), F(2), F(1); the next would draw F(0.5)
+
+
+def test_auto_needs_min_step():
+    with pytest.raises(SpecError, match=r'"auto" needs turtle\.min_step > 0'):
+        spec.loads(MINIMAL.replace("iterations = 1", 'iterations = "auto"'))
+
+
+def test_print_size_gives_exactly_that_largest_dimension(tmp_path):
+    s = spec.loads(MINIMAL + "[turtle]\nstep = 3\nradius = 0.5\n[print]\nsize = 57.5\n")
+    b = pipeline.build(s, MK4, None)
+    lo, hi = b.mesh.bounds()
+    assert float(np.max(hi - lo)) == pytest.approx(57.5, abs=MK4.tolerance)
+    assert b.report["scale"] > 1
+
+
+def test_thin_strands_are_thickened_to_the_minimum_feature():
+    s = spec.loads(MINIMAL + "[turtle]\nradius = 0.05\n")
+    b = pipeline.build(s, MK4, None)
+    assert b.report["thickened"] == b.report["segments"] == 3
+    lo, hi = b.mesh.bounds()
+    # a strand lying along the heading (z): its width across is the minimum feature
+    assert float(min(hi - lo)) == pytest.approx(MK4.min_feature, abs=2 * MK4.tolerance)
+
+
+def test_polygons_become_part_of_the_one_solid():
+    s = spec.loads('[lsystem]\naxiom = "F[{f+f+f}]"\niterations = 0\nangle = 90\n'
+                   "[turtle]\nstep = 10\nradius = 1\nheading = [1, 0, 0]\nup = [0, 0, 1]\n")
+    b = pipeline.build(s, MK4, None)
+    assert b.report["polygons"] == 1 and b.report["bodies"] == 1
+    lo, hi = b.mesh.bounds()
+    np.testing.assert_allclose((hi - lo)[:2], [21.0, 11.0], atol=0.1)  # strand plus leaf
