@@ -52,14 +52,22 @@ class Mesh:
         return float(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6.0)
 
 
+# Positions are snapped to multiples of 2^-16 mm (15 nm): exactly representable in
+# float32 below 256 mm, and equally spaced everywhere, so a reader that merges
+# vertices closer than some small tolerance (trimesh: 1e-8) sees the topology we
+# verified, even near 0 where float32 alone would be finer.
+GRID = 2.0 ** -16
+
+
 def from_manifold(solid: m3d.Manifold, id_to_source: dict[int, int] | None = None) -> Mesh:
-    """The mesh a file reader will see: float32 positions, identical positions welded.
+    """The mesh a file reader will see: snapped float32 positions, equal positions welded.
 
     ``id_to_source`` maps manifold original IDs to segment indices. Triangles that
     welding collapses to zero area are dropped, as STL readers do.
     """
-    mm = solid.to_mesh()
-    verts = np.asarray(mm.vert_properties, dtype=np.float32)[:, :3]
+    mm = solid.to_mesh64()
+    verts = (np.round(np.asarray(mm.vert_properties, dtype=np.float64)[:, :3] / GRID)
+             * GRID).astype(np.float32)
     faces = np.asarray(mm.tri_verts, dtype=np.int64).reshape(-1, 3)
     run_index = np.asarray(mm.run_index, dtype=np.int64)
     run_ids = np.asarray(mm.run_original_id, dtype=np.int64)

@@ -68,7 +68,8 @@ def capsule_points(start: np.ndarray, end: np.ndarray, radius: float, sides: int
     length = float(np.linalg.norm(d))
     w = d / length if length > 1e-12 else np.array([0.0, 0.0, 1.0])
     # The ring's frame depends on the line only, not on the drawing direction.
-    w = w if w[np.argmax(np.abs(w) > 1e-12)] > 0 else -w
+    if w[np.argmax(np.abs(w) > 1e-12)] < 0:
+        w, start, end = -w, end, start
     ref = np.array([1.0, 0.0, 0.0]) if abs(w[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     u = np.cross(w, ref)
     u /= np.linalg.norm(u)

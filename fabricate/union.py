@@ -35,4 +35,20 @@ def solidify(parts: Sequence[m3d.Manifold], copies: int = 1) -> m3d.Manifold:
         raise GeometryError(f"the union failed: manifold3d status {section.status().name}")
     if section.is_empty():
         raise GeometryError("the union is empty: the figure draws nothing solid")
-    return section
+    return drop_slivers(section)
+
+
+# Components this small relative to the whole are numerical residue, not material.
+SLIVER_VOLUME = 1e-9
+
+
+def drop_slivers(solid: m3d.Manifold) -> m3d.Manifold:
+    """Remove zero-volume components (left where coincident faces of parts met)."""
+    parts = solid.decompose()
+    if len(parts) <= 1:
+        return solid
+    total = sum(abs(p.volume()) for p in parts)
+    keep = [p for p in parts if p.volume() > SLIVER_VOLUME * total]
+    if len(keep) == len(parts):
+        return solid
+    return m3d.Manifold.batch_boolean(keep, m3d.OpType.Add)

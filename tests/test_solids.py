@@ -60,3 +60,14 @@ def test_zero_length_segment_gives_a_ball():
     caps = capsules(seg_of([[0, 0, 0]], [[0, 0, 0]], 1.0), 0.02, np.zeros(1))
     assert caps[0].status() == m3d.Error.NoError
     assert caps[0].volume() == pytest.approx(4 / 3 * math.pi, rel=0.05)
+
+
+@pytest.mark.parametrize("a, b", [([10, 0, 0], [0, 0, 0]), ([0, 0, 0], [10, 0, 0]),
+                                  ([0, 5, 0], [0, -5, 0]), ([1, 1, 9], [1, 1, -1])])
+def test_caps_bulge_outwards_whatever_the_drawing_direction(a, b):
+    r = 1.0
+    cap = capsules(seg_of([a], [b], r), 0.02, np.zeros(1))[0]
+    box = np.asarray(cap.bounding_box())
+    lo, hi = np.minimum(a, b) - r, np.maximum(a, b) + r
+    np.testing.assert_allclose(box[:3], lo, atol=0.02)
+    np.testing.assert_allclose(box[3:], hi, atol=0.02)
