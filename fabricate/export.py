@@ -7,7 +7,9 @@ file in the same folder, are flushed to disk, then renamed over the target.
 from __future__ import annotations
 
 import ctypes
+import hashlib
 import os
+import uuid
 import tempfile
 from pathlib import Path
 
@@ -76,7 +78,14 @@ def threemf_bytes(mesh: Mesh, title: str, metadata: dict[str, str]) -> bytes:
         # Names outside the core's well-known set must live in a namespace of ours.
         ns = "" if key in _CORE_METADATA else METADATA_NAMESPACE
         group.AddMetaData(ns, key, value, "string", False)
-    model.AddBuildItem(obj, wrapper.GetIdentityTransform())
+    # lib3mf would draw random UUIDs: derive them from the content so that the same
+    # spec gives a byte-identical file.
+    digest = hashlib.sha256(verts.tobytes() + faces.tobytes()).hexdigest()
+    ident = lambda kind: str(uuid.uuid5(uuid.NAMESPACE_URL, f"fabricate:{digest}:{kind}"))  # noqa: E731
+    obj.SetUUID(ident("object"))
+    item = model.AddBuildItem(obj, wrapper.GetIdentityTransform())
+    item.SetUUID(ident("item"))
+    model.SetBuildUUID(ident("build"))
     writer = model.QueryWriter("3mf")
     lib = wrapper.lib
     needed = ctypes.c_uint64(0)
