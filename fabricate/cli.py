@@ -6,6 +6,7 @@ is not printable; 1 an internal error (a bug: the only case with a traceback).
 
 from __future__ import annotations
 
+import signal
 import sys
 import traceback
 from collections import Counter
@@ -122,8 +123,14 @@ def list_profiles() -> None:
         typer.echo(f"{name:<22} {p.name:<26} {p.technology:<5} {x:g} × {y:g} × {z:g} mm")
 
 
+def _terminate(signum: int, frame: object) -> None:
+    # SIGTERM unwinds like Ctrl-C, so the writers remove their temporary files.
+    raise KeyboardInterrupt
+
+
 def main() -> None:
     """Console entry point: turns unexpected exceptions into exit code 1 with a report request."""
+    signal.signal(signal.SIGTERM, _terminate)
     try:
         app()
     except SystemExit:

@@ -20,6 +20,15 @@ from .errors import FabricateError
 from .mesh import Mesh
 
 
+def remove_stale_parts(folder: Path, name: str) -> None:
+    """Delete temporary files an earlier, killed run left for outputs called ``name``.*"""
+    for stale in Path(folder).glob(f".{name}.*.part"):
+        try:
+            stale.unlink()
+        except OSError:
+            pass
+
+
 def atomic_write(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` so that readers see the old file or the whole new one."""
     path = Path(path)

@@ -25,6 +25,8 @@ from .spec import MAX_ITERATIONS, Spec
 
 # A build that would rewrite into more modules than this is refused before it starts.
 MAX_MODULES = 20_000_000
+# ... and one that would draw more segments than this, before any solid is built.
+MAX_SEGMENTS = 250_000
 # Re-rolling the capsules whose faces came out self-intersecting (see solids.py).
 MAX_ATTEMPTS = 4
 ROLL_SEED = 20261215
@@ -69,6 +71,8 @@ def derive(spec: Spec, max_modules: int = MAX_MODULES) -> tuple[lsystem.Modules,
     """
     ls = spec.lsystem
     if ls.iterations is not None:
+        if ls.grammar.plain and isinstance(ls.axiom, str):
+            _guard_segments(spec, ls.iterations)
         return lsystem.rewrite(ls.axiom, ls.grammar, ls.iterations, ls.seed, max_modules), \
             ls.iterations
     gen = lsystem.derivations(ls.axiom, ls.grammar, ls.seed, max_modules)
@@ -85,6 +89,23 @@ def derive(spec: Spec, max_modules: int = MAX_MODULES) -> tuple[lsystem.Modules,
             break
         mods, n = nxt, n + 1
     return mods, n
+
+
+def _drawn(counts: dict[str, int], copies: int) -> int:
+    return (counts.get("F", 0) + counts.get("G", 0)) * copies
+
+
+def _guard_segments(spec: Spec, iterations: int) -> None:
+    """Refuse a D0L system that would draw too many segments, before rewriting it."""
+    ls = spec.lsystem
+    drawn = _drawn(lsystem.predict_counts(ls.axiom, ls.grammar, iterations), spec.copies)
+    if drawn > MAX_SEGMENTS:
+        safe = max((n for n in range(iterations) if _drawn(
+            lsystem.predict_counts(ls.axiom, ls.grammar, n), spec.copies) <= MAX_SEGMENTS),
+            default=0)
+        raise SpecError(f"lsystem.iterations: {iterations} iterations would draw {drawn:,} "
+                        f"segments, more than the limit of {MAX_SEGMENTS:,}; use at most "
+                        f"{safe} iterations")
 
 
 def _shortest_step(mods: lsystem.Modules, spec: Spec, n: int) -> float:
@@ -115,6 +136,9 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
     with stage("turtle"):
         base, poly = turtle.interpret(modules, spec.turtle, spec.lsystem.angle, iterations)
         del modules
+    if len(base) * spec.copies > MAX_SEGMENTS:
+        raise SpecError(f"lsystem.iterations: the figure draws {len(base) * spec.copies:,} "
+                        f"segments, more than the limit of {MAX_SEGMENTS:,}; use fewer iterations")
     if len(base) == 0 and len(poly) == 0:
         raise SpecError("lsystem: the derived string draws nothing (it has no F or G); "
                         "add an F to the axiom or the rules")
@@ -160,6 +184,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
     outputs: list[Path] = []
     if out_dir is not None:
         with stage("export"):
+            export.remove_stale_parts(out_dir, spec.name)
             files: list[tuple[Path, bytes]] = []
             if "stl" in spec.formats:
                 files.append((out_dir / f"{spec.name}.stl",

@@ -53,7 +53,8 @@ def test_nothing_drawn_exit_2(tmp_path):
 
 
 def test_growth_guard_refuses_before_rewriting(tmp_path):
-    p = write_spec(tmp_path, MINIMAL.replace("iterations = 1", "iterations = 40"))
+    p = write_spec(tmp_path, MINIMAL.replace("iterations = 1", "iterations = 40").replace(
+        '"F -> F[+F]F"', '"X -> XX"').replace('axiom = "F"', 'axiom = "FX"'))
     r = run("build", p, "--printer", "prusa-mk4", "--out", tmp_path / "out")
     assert r.returncode == 2
     assert "lsystem.iterations: 40 iterations would derive" in r.stderr

@@ -1,0 +1,88 @@
+"""Random L-systems never end in anything but a verified solid or a FabricateError.
+
+The normal run tries a few hundred small systems; `pytest -m fuzz` runs the long
+version (FABRICATE_FUZZ_EXAMPLES, default 3000).
+"""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from fabricate import lsystem, pipeline, profiles, spec
+from fabricate.errors import FabricateError
+
+MK4 = profiles.load("prusa-mk4")
+SYMBOLS = "FFFGf+-&^\\/|!XY'$%"
+
+
+@st.composite
+def module_string(draw, depth=0):
+    parts = []
+    for _ in range(draw(st.integers(0, 6))):
+        if depth < 2 and draw(st.integers(0, 4)) == 0:
+            parts.append("[" + draw(module_string(depth=depth + 1)) + "]")
+        else:
+            parts.append(draw(st.sampled_from(SYMBOLS)))
+    return "".join(parts)
+
+
+@st.composite
+def spec_text(draw):
+    axiom = draw(module_string()) or "F"
+    rules = [f"{p} -> {draw(module_string())}"
+             for p in draw(st.lists(st.sampled_from("FXY"), min_size=0, max_size=3, unique=True))]
+    n = draw(st.integers(0, 3))
+    angle = draw(st.floats(-180, 180, allow_nan=False))
+    step = draw(st.floats(0.5, 20))
+    radius = draw(st.floats(0.05, 3))
+    copies = draw(st.integers(1, 4))
+    rules_toml = ", ".join(f'"{r}"' for r in (r.replace("\\", "\\\\") for r in rules))
+    axiom_toml = axiom.replace("\\", "\\\\")
+    return (f'[lsystem]\naxiom = "{axiom_toml}"\niterations = {n}\nangle = {angle!r}\n'
+            f"rules = [{rules_toml}]\n[turtle]\nstep = {step!r}\nradius = {radius!r}\n"
+            f"[symmetry]\ncopies = {copies}\n")
+
+
+def check_one(text: str) -> None:
+    try:
+        s = spec.loads(text)
+        mods = lsystem.rewrite(s.lsystem.axiom, s.lsystem.grammar, s.lsystem.iterations)
+        drawn = sum(1 for m in mods if (m if isinstance(m, str) else m[0]) in "FG")
+        assume(drawn * s.copies <= 60)  # small figures: a few hundred builds in CI time
+        built = pipeline.build(s, MK4, None)
+    except FabricateError:
+        return
+    r = built.report
+    assert r["watertight"] and r["bodies"] == 1 and r["self_intersecting_faces"] == 0
+    assert r["volume_mm3"] > 0
+
+
+SETTINGS = dict(deadline=None, derandomize=True, database=None,
+                suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+
+
+@settings(max_examples=400, **SETTINGS)
+@given(spec_text())
+def test_random_systems_build_or_fail_cleanly(text):
+    check_one(text)
+
+
+@pytest.mark.fuzz
+@settings(max_examples=int(os.environ.get("FABRICATE_FUZZ_EXAMPLES", "3000")),
+          **{**SETTINGS, "derandomize": False})
+@given(spec_text())
+def test_random_systems_long_run(text):
+    check_one(text)
+
+
+@settings(max_examples=300, deadline=None, derandomize=True, database=None)
+@given(st.text(max_size=200))
+def test_random_text_is_a_spec_or_a_spec_error(text):
+    try:
+        spec.loads(text)
+    except FabricateError:
+        pass
