@@ -4,8 +4,8 @@ Not part of the test suite (the suite builds them at reduced counts). Run:
 
     python3 bench/samples.py [--slice] [--only NAME ...]
 
-Each build is a fresh `fabricate build` process; wall time and peak memory are
-that process's (os.wait4). The STL is then checked by trimesh and, where
+Each build is a fresh `fabricate build` process; wall time and peak memory
+(VmHWM) are that process's. The STL is then checked by trimesh and, where
 installed, PrusaSlicer (`--info`, and slicing with --slice). Writes a Markdown
 table to bench/results/samples.md.
 """
@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import re
 import shutil
 import subprocess
@@ -28,17 +27,31 @@ import trimesh
 ROOT = Path(__file__).resolve().parent.parent
 
 
+# Runs the CLI and prints its own peak memory: VmHWM belongs to the new process
+# image, while ru_maxrss is inherited from this (large) parent across exec.
+PEAK = """
+import re, runpy, sys
+sys.argv = ["fabricate"] + sys.argv[1:]
+code = 0
+try:
+    runpy.run_module("fabricate.cli", run_name="__main__")
+except SystemExit as exc:
+    code = exc.code
+print("PEAK_KB", re.search(r"VmHWM:\\s+(\\d+) kB", open("/proc/self/status").read()).group(1))
+sys.exit(code)
+"""
+
+
 def run_build(spec: Path, out: Path, printer: str) -> tuple[int, float, float, str]:
     """Returns (exit code, wall seconds, peak MB, stderr tail)."""
     t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-m", "fabricate.cli", "build", str(spec),
-                             "--printer", printer, "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    _, status, usage = os.wait4(proc.pid, 0)
+    r = subprocess.run([sys.executable, "-c", PEAK, "build", str(spec), "--printer", printer,
+                        "--out", str(out)], capture_output=True, text=True)
     wall = time.perf_counter() - t0
-    err = proc.stderr.read() if proc.stderr else ""
-    code = os.waitstatus_to_exitcode(status)
-    return code, wall, usage.ru_maxrss / 1024.0, err.strip().splitlines()[-1] if err.strip() else ""
+    peak = re.search(r"PEAK_KB (\d+)", r.stdout)
+    err = r.stderr.strip()
+    return (r.returncode, wall, int(peak.group(1)) / 1024.0 if peak else float("nan"),
+            err.splitlines()[-1] if err else "")
 
 
 def main() -> None:
