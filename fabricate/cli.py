@@ -15,7 +15,8 @@ from typing import Optional
 
 import typer
 
-from . import __version__, lsystem, pipeline, profiles, turtle
+from . import __version__, export, inspect, lsystem, pipeline, profiles, turtle
+from . import report as report_mod
 from . import spec as spec_mod
 from .errors import FabricateError
 
@@ -52,6 +53,9 @@ def build(
     out: Path = typer.Option(Path("out"), "--out", "-o", help="Folder for the outputs."),
     iterations: Optional[str] = typer.Option(None, "--iterations", "-n",
                                              help="Override lsystem.iterations (a number or auto)."),
+    fit: bool = typer.Option(False, "--fit", help="Scale the model down if it is too big for the bed."),
+    orient: bool = typer.Option(False, "--orient",
+                                help="Lay the model on the side with the least overhang."),
 ) -> None:
     """Build SPEC into a verified STL and 3MF, with a JSON report, in OUT."""
     try:
@@ -60,16 +64,43 @@ def build(
         n = "auto" if s.lsystem.iterations is None else s.lsystem.iterations
         typer.echo(f"fabricate {__version__}: building {s.name} (n = {n}) for {prof.name}",
                    err=True)
-        built = pipeline.build(s, prof, out, progress=_Progress())
+        built = pipeline.build(s, prof, out, progress=_Progress(), fit=fit, orient=orient)
     except FabricateError as exc:
         _fail(exc)
-    r = built.report
-    bb = r["bbox_mm"]
-    typer.echo(f"{r['segments']} segments → {r['triangles']} triangles, "
-               f"{bb[0]:.1f} × {bb[1]:.1f} × {bb[2]:.1f} mm, {r['volume_mm3']:.1f} mm³, "
-               f"{r['bodies']} body, watertight")
+    typer.echo(summary(built.report))
     for path in built.outputs:
         typer.echo(f"wrote {path}")
+
+
+def summary(r: dict) -> str:
+    """The report as a short table for the terminal."""
+    bb = r["bbox_mm"]
+    rows = [("size", f"{bb[0]:.1f} × {bb[1]:.1f} × {bb[2]:.1f} mm")]
+    if "segments" in r:
+        rows.append(("segments", f"{r['segments']:,} drawn, {r['capsules']:,} capsules, "
+                                 f"{r['thickened']:,} thickened"))
+    rows.append(("mesh", f"{r['triangles']:,} triangles, {r['bodies']} body, genus {r['genus']}, "
+                         + ("watertight" if r["watertight"] else "NOT watertight")))
+    mat = f"{r['volume_mm3']:.0f} mm³, {r['mass_g']:.1f} g"
+    if "filament_m" in r:
+        mat += f", {r['filament_m']:.2f} m of filament"
+    rows.append(("material", mat))
+    if r.get("thinnest_strand_mm") and r["thinnest_strand_mm"]["drawn"] is not None:
+        t = r["thinnest_strand_mm"]
+        rows.append(("thinnest", f"{t['drawn']:.2f} mm drawn, {t['printed']:.2f} mm printed"))
+    if "base" in r:
+        rows.append(("base", f"{r['base']}, {r['base_contact_mm2']:.0f} mm² on the bed"))
+    elif "base_contact_mm2" in r:
+        rows.append(("contact", f"{r['base_contact_mm2']:.0f} mm² flat on the bed"))
+    if "thinnest_wall_mm" in r:
+        t = r["thinnest_wall_mm"]
+        rows.append(("walls", (f"thinnest {t:.2f} mm, " if t is not None else "")
+                     + f"{r['thin_area_mm2']:.1f} mm² too thin"))
+    rows.append(("overhang", f"{r['overhang_mm2']:.0f} mm² ({r['overhang_percent']:.1f} %), "
+                             + ("supports needed" if r["supports_needed"] else "no supports needed")))
+    if "seconds" in r:
+        rows.append(("time", ", ".join(f"{k} {v:.2f} s" for k, v in r["seconds"].items())))
+    return "\n".join(f"  {k:<9} {v}" for k, v in rows)
 
 
 @app.command()
@@ -112,6 +143,33 @@ def _with_iterations(s: spec_mod.Spec, iterations: Optional[str]) -> spec_mod.Sp
         return s.with_iterations(int(iterations))
     except ValueError:
         raise FabricateError(f"--iterations: '{iterations}' is not a whole number or 'auto'") from None
+
+
+@app.command("check")
+def check_mesh(
+    mesh: Path = typer.Argument(..., help="An STL or 3MF file from any tool."),
+    printer: str = typer.Option(..., "--printer", "-p", help="Printer profile name or path."),
+    json_out: Optional[Path] = typer.Option(None, "--json", help="Also write the report here."),
+) -> None:
+    """Check an existing mesh: closed, manifold, one body, fits, thin walls, overhangs.
+
+    Exits 0 when it will print, 3 when it will not (the reasons are listed).
+    """
+    try:
+        prof = profiles.load(printer)
+        report, problems = inspect.check(inspect.load_mesh(mesh), prof)
+        if json_out is not None:
+            export.atomic_write(json_out, report_mod.to_json(report))
+    except FabricateError as exc:
+        _fail(exc)
+    typer.echo(f"{mesh} for {prof.name}:")
+    typer.echo(summary(report))
+    for p in problems:
+        typer.echo(f"  problem   {p}")
+    if problems:
+        typer.echo("not printable as it is", err=True)
+        raise typer.Exit(3)
+    typer.echo("printable")
 
 
 @app.command("profiles")

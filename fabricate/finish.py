@@ -7,6 +7,9 @@ import numpy as np
 
 from .errors import GeometryError
 
+BASES = ("none", "flat", "plinth", "auto")
+ISLANDS = ("error", "drop")
+
 
 def simplify(solid: m3d.Manifold, tolerance: float) -> m3d.Manifold:
     """Collapse edges while every surface point moves by less than ``tolerance`` mm.
@@ -37,3 +40,98 @@ def check_fits(size: np.ndarray, build_volume: tuple[float, float, float], print
             f"the model is {size[0]:.1f} × {size[1]:.1f} × {size[2]:.1f} mm, larger than the "
             f"{printer} build volume {bv[0]:g} × {bv[1]:g} × {bv[2]:g} mm; make it smaller "
             f"(a largest dimension of at most {fit:.1f} mm fits, e.g. a smaller turtle.step)")
+
+
+def islands(solid: m3d.Manifold, mode: str) -> tuple[m3d.Manifold, int, float]:
+    """Keep one body: error on floating pieces, or (``drop``) keep the largest.
+
+    Returns (solid, pieces dropped, their volume in mm³).
+    """
+    parts = solid.decompose()
+    if len(parts) <= 1:
+        return solid, 0, 0.0
+    vols = [p.volume() for p in parts]
+    order = sorted(range(len(parts)), key=lambda i: -vols[i])
+    rest = float(sum(vols[i] for i in order[1:]))
+    if mode != "drop":
+        raise GeometryError(
+            f"the figure falls apart into {len(parts)} separate pieces (the largest "
+            f"{vols[order[0]]:.1f} mm³, the other {len(parts) - 1} together {rest:.2f} mm³): "
+            "connect them (f moves and % cuts leave gaps), or set [print] islands = \"drop\" "
+            "to print only the largest")
+    return parts[order[0]], len(parts) - 1, rest
+
+
+# The six ways a model can lie: rotations (degrees about x, y) bringing each axis down.
+ORIENTATIONS = ((0, 0), (180, 0), (90, 0), (-90, 0), (0, 90), (0, -90))
+
+
+def orient(solid: m3d.Manifold, max_overhang: float,
+           near_bed: float) -> tuple[m3d.Manifold, tuple[int, int]]:
+    """Of the six axis-aligned orientations, the one with the least overhanging area
+    (counted as analysis.overhang counts it: faces within ``near_bed`` of the bed rest on it)."""
+    mm = solid.to_mesh64()
+    v = np.asarray(mm.vert_properties)[:, :3]
+    t = v[np.asarray(mm.tri_verts).reshape(-1, 3)]
+    n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    area = np.linalg.norm(n, axis=1) / 2.0
+    unit = np.divide(n, 2.0 * area[:, None], out=np.zeros_like(n), where=area[:, None] > 0)
+    limit = -np.sin(np.radians(max_overhang))
+    best, best_area = ORIENTATIONS[0], None
+    for rx, ry in ORIENTATIONS:
+        r = _rotation(rx, ry)
+        nz = unit @ r.T[:, 2]
+        z = (t.mean(axis=1) @ r.T)[:, 2]
+        steep = (nz < limit) & (z > z.min() + near_bed)
+        a = float(area[steep].sum())
+        if best_area is None or a < best_area - 1e-9:
+            best, best_area = (rx, ry), a
+    return (solid.rotate((float(best[0]), float(best[1]), 0.0)) if best != (0, 0) else solid), best
+
+
+def _rotation(rx: float, ry: float) -> np.ndarray:
+    """The matrix of manifold3d's rotate((rx, ry, 0)): about x first, then y."""
+    a, b = np.radians(rx), np.radians(ry)
+    mx = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+    my = np.array([[np.cos(b), 0, np.sin(b)], [0, 1, 0], [-np.sin(b), 0, np.cos(b)]])
+    return my @ mx
+
+
+def choose_base(solid: m3d.Manifold, base: str, cut: float) -> str:
+    """Resolve ``auto``: flat for flat-lying models or ones that stand firmly once cut, else plinth."""
+    if base != "auto":
+        return base
+    box = np.asarray(solid.bounding_box(), dtype=np.float64)
+    size = box[3:] - box[:3]
+    if size[2] <= 0.25 * max(size[0], size[1]):
+        return "flat"
+    cut_face = solid.slice(box[2] + cut).area()
+    footprint = size[0] * size[1]
+    return "flat" if cut_face >= 0.05 * footprint else "plinth"
+
+
+def apply_base(solid: m3d.Manifold, base: str, cut: float, plinth_height: float,
+               overlap: float, build_volume: tuple[float, float, float]) -> m3d.Manifold:
+    """Give the model something to stand on; the result's lowest point is at z = 0.
+
+    ``flat`` cuts it with the plane ``cut`` mm above its lowest point; ``plinth``
+    sinks its lowest ``overlap`` mm into a disc ``plinth_height`` mm thick under its
+    lowest region, a third of its width across (at least 16 mm, at most the bed).
+    """
+    box = np.asarray(solid.bounding_box(), dtype=np.float64)
+    if base == "flat":
+        solid = solid.trim_by_plane((0.0, 0.0, 1.0), float(box[2] + cut))
+    elif base == "plinth":
+        size = box[3:] - box[:3]
+        mm = solid.to_mesh64()
+        v = np.asarray(mm.vert_properties)[:, :3]
+        low = v[v[:, 2] <= box[2] + max(overlap, 1.0)]
+        cx, cy = low[:, 0].mean(), low[:, 1].mean()
+        radius = min(max(8.0, max(size[0], size[1]) / 6.0), min(build_volume[:2]) / 2.0 - 1.0)
+        disc = m3d.Manifold.cylinder(plinth_height, radius, radius, 96).translate(
+            (float(cx), float(cy), 0.0))
+        solid = m3d.Manifold.batch_boolean(
+            [solid.translate((0.0, 0.0, plinth_height - overlap - float(box[2]))), disc],
+            m3d.OpType.Add)
+    box = np.asarray(solid.bounding_box(), dtype=np.float64)
+    return solid.translate((0.0, 0.0, -float(box[2])))

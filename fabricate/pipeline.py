@@ -16,7 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__, checks, export, finish, lsystem, reduce, report, solids, turtle, union
+from . import (__version__, analysis, checks, export, finish, lsystem, reduce, report, solids,
+               turtle, union)
 from .errors import FabricateError, GeometryError, SpecError
 from .mesh import Mesh, from_manifold
 from .profiles import Profile, Tolerances
@@ -125,8 +126,12 @@ def draw(spec: Spec) -> tuple[Segments, Polygons, int]:
 
 
 def build(spec: Spec, profile: Profile, out_dir: Path | None,
-          progress: Progress | None = None) -> Built:
-    """Run the whole pipeline; write the outputs into ``out_dir`` (None: write nothing)."""
+          progress: Progress | None = None, fit: bool = False, orient: bool = False) -> Built:
+    """Run the whole pipeline; write the outputs into ``out_dir`` (None: write nothing).
+
+    ``fit`` scales a model that is too large for the build volume down to fit;
+    ``orient`` lays it on the side with the least overhang.
+    """
     tol = Tolerances.from_profile(profile)
     stage = _Stages(progress)
     out_dir = _prepare_out_dir(out_dir) if out_dir is not None else None
@@ -148,6 +153,15 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         if spec.size > 0:
             scale = fit_scale(base, poly, spec.copies, spec.size, tol.min_radius)
             base, poly = base.scaled(scale), poly.scaled(scale)
+        lo, hi = _bounds(replace(base, radius=np.maximum(base.radius, tol.min_radius)),
+                         poly, spec.copies)
+        ratio = float(np.min(np.asarray(tol.build_volume) / np.maximum(hi - lo, 1e-12)))
+        if fit and ratio < 1.0:
+            # scale down so the thickened model fits the bed with a millimetre to spare
+            target = float(np.max(hi - lo)) * ratio - 1.0
+            f = fit_scale(base, poly, spec.copies, target, tol.min_radius)
+            base, poly, scale = base.scaled(f), poly.scaled(f), scale * f
+        thinnest_before = float(2.0 * base.radius.min()) if len(base) else None
         thin = base.radius < tol.min_radius
         if thin.any():
             base = replace(base, radius=np.maximum(base.radius, tol.min_radius))
@@ -155,9 +169,19 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
     lo, hi = _bounds(reduced, poly, spec.copies)
     finish.check_fits(hi - lo, tol.build_volume, profile.name)
 
+    plan = _Plan(islands=spec.islands, base=spec.base, orient=orient,
+                 max_overhang=profile.max_overhang, near_bed=profile.nozzle_diameter,
+                 cut=min(profile.layer_height, profile.min_feature / 2.0),
+                 plinth_height=max(2.0, 10 * profile.layer_height), overlap=profile.min_feature)
     with stage("union"):
-        solid, mesh, verification, attempts, simplified = _solidify_verified(
-            reduced, poly, spec.copies, tol, thickness=PLATE_FEATURES * 2.0 * tol.min_radius)
+        solid, mesh, verification, attempts, simplified, info = _solidify_verified(
+            reduced, poly, spec.copies, tol, PLATE_FEATURES * 2.0 * tol.min_radius, plan)
+    size = mesh.bounds()[1] - mesh.bounds()[0]
+    finish.check_fits(size, tol.build_volume, profile.name)
+    with stage("analysis"):
+        over = analysis.overhang(mesh, profile.max_overhang, profile.nozzle_diameter)
+        contact = analysis.bed_contact_area(mesh)
+        deviation = _deviation(info["exact_mesh"], mesh) if simplified else 0.0
 
     rep: dict[str, Any] = {
         "name": spec.name,
@@ -171,7 +195,19 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         "thickened": int(thin.sum()) * spec.copies,
         "triangles": verification.triangles,
         "volume_mm3": verification.volume_mm3,
-        "bbox_mm": [float(x) for x in (mesh.bounds()[1] - mesh.bounds()[0])],
+        **analysis.material(verification.volume_mm3, profile.density, profile.filament_diameter),
+        "bbox_mm": [float(x) for x in size],
+        "thinnest_strand_mm": {"drawn": thinnest_before,
+                               "printed": float(2.0 * reduced.radius.min()) if len(reduced) else None},
+        "base": info["base"],
+        "base_contact_mm2": contact if info["base"] != "plinth" else info["plinth_area"],
+        "orientation_deg": list(info["orientation"]),
+        "islands_dropped": info["dropped"],
+        "islands_dropped_mm3": info["dropped_volume"],
+        "overhang_mm2": over.area_mm2,
+        "overhang_percent": over.percent,
+        "supports_needed": over.supports_needed,
+        "simplification_deviation_mm": deviation,
         "bodies": verification.bodies,
         "genus": verification.genus,
         "watertight": verification.watertight,
@@ -248,11 +284,53 @@ def _bounds(seg: Segments, poly: Polygons, copies: int) -> tuple[np.ndarray, np.
     return (np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0))
 
 
-def _solidify_verified(seg: Segments, poly: Polygons, copies: int, tol: Tolerances,
-                       thickness: float):
-    """Union, simplify, place and verify; re-roll capsules that produced bad faces.
+@dataclass(frozen=True)
+class _Plan:
+    """How to finish the exact union (from the spec, the CLI and the profile)."""
 
-    Returns (manifold, mesh, verification, attempts, simplified).
+    islands: str
+    base: str
+    orient: bool
+    max_overhang: float
+    near_bed: float
+    cut: float
+    plinth_height: float
+    overlap: float
+
+
+def _finish(exact, plan: _Plan, build_volume) -> tuple[Any, dict[str, Any]]:
+    solid, dropped, dropped_volume = finish.islands(exact, plan.islands)
+    orientation = (0, 0)
+    if plan.orient:
+        solid, orientation = finish.orient(solid, plan.max_overhang, plan.near_bed)
+    base = finish.choose_base(solid, plan.base, plan.cut)
+    solid = finish.apply_base(solid, base, plan.cut, plan.plinth_height, plan.overlap,
+                              build_volume)
+    info = {"base": base, "orientation": orientation, "dropped": dropped,
+            "dropped_volume": dropped_volume, "plinth_area": 0.0}
+    if base == "plinth":
+        info["plinth_area"] = float(solid.slice(plan.plinth_height / 2.0).area())
+    return finish.place(solid, build_volume), info
+
+
+def _deviation(exact: Mesh, simplified: Mesh) -> float:
+    """Largest distance (mm) from the simplified surface to the exact one (pymeshlab Hausdorff)."""
+    import pymeshlab
+
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(exact.vertices, exact.faces.astype(np.int32)))
+    ms.add_mesh(pymeshlab.Mesh(simplified.vertices, simplified.faces.astype(np.int32)))
+    res = ms.get_hausdorff_distance(sampledmesh=1, targetmesh=0, samplevert=True,
+                                    sampleface=True, samplenum=max(1000, len(simplified.faces)))
+    return float(res["max"])
+
+
+def _solidify_verified(seg: Segments, poly: Polygons, copies: int, tol: Tolerances,
+                       thickness: float, plan: _Plan):
+    """Union, finish (islands, orientation, base), simplify, place and verify; re-roll
+    capsules that produced bad faces.
+
+    Returns (manifold, mesh, verification, attempts, simplified, info).
     """
     rng = np.random.default_rng(ROLL_SEED)
     roll = rng.uniform(0.0, 2.0 * np.pi, len(seg))
@@ -264,13 +342,14 @@ def _solidify_verified(seg: Segments, poly: Polygons, copies: int, tol: Toleranc
         for k, p in enumerate(plate_parts):
             id_to_source[p.original_id()] = len(parts) + k
         exact = union.solidify(parts + plate_parts, copies)
-        exact = finish.place(exact, tol.build_volume)
+        exact, info = _finish(exact, plan, tol.build_volume)
         for simplified, candidate in ((True, finish.simplify(exact, tol.chord_error)),
                                       (False, exact)):
             mesh = from_manifold(candidate, id_to_source)
             v = checks.measure(mesh)
             if v.ok:
-                return candidate, mesh, v, attempt, simplified
+                info["exact_mesh"] = from_manifold(exact) if simplified else mesh
+                return candidate, mesh, v, attempt, simplified, info
             last = v
         # Near-coplanar facets of overlapping capsules leave float-precision folds
         # (and, welded in float32, pinched edges): turn the capsules involved to other

@@ -26,6 +26,10 @@ class Profile:
     layer_height: float
     min_feature: float       # thinnest strand a slicer keeps (about one extrusion width)
     tolerance: float         # max chord error and simplification deviation
+    max_overhang: float      # degrees from vertical a downward surface may lean unsupported
+    density: float           # material, g/cm³
+    filaments: int           # materials the printer can print at once (MMU, AMS)
+    filament_diameter: float | None  # mm (FDM); None for resin
 
 
 @dataclass(frozen=True)
@@ -43,7 +47,10 @@ class Tolerances:
 
 
 _KEYS = {"name": str, "technology": str, "build_volume": list, "nozzle_diameter": float,
-         "layer_height": float, "min_feature": float, "tolerance": float}
+         "layer_height": float, "min_feature": float, "tolerance": float,
+         "max_overhang": float, "density": float, "filaments": int,
+         "filament_diameter": float}
+_OPTIONAL = {"filament_diameter"}  # required for fdm only
 
 
 def _profile_dir() -> Path:
@@ -90,7 +97,7 @@ def _validate(data: dict[str, Any], path: Path) -> Profile:
             raise ProfileError(f"{where}: unknown key '{key}'{closest(key, _KEYS)}; "
                                f"valid keys are {sorted(_KEYS)}")
     for key in _KEYS:
-        if key not in data:
+        if key not in data and key not in _OPTIONAL:
             raise ProfileError(f"{where}: missing key '{key}'")
 
     def number(key: str) -> float:
@@ -110,9 +117,18 @@ def _validate(data: dict[str, Any], path: Path) -> Profile:
             or not all(not isinstance(x, bool) and isinstance(x, (int, float))
                        and math.isfinite(x) and x > 0 for x in bv)):
         raise ProfileError(f"{where}: build_volume must be three positive numbers [x, y, z] in mm")
+    if not 0 < number("max_overhang") < 90:
+        raise ProfileError(f"{where}: max_overhang must be an angle between 0 and 90 degrees")
+    filaments = data["filaments"]
+    if isinstance(filaments, bool) or not isinstance(filaments, int) or filaments < 1:
+        raise ProfileError(f"{where}: filaments must be a whole number of at least 1")
+    if data["technology"] == "fdm" and "filament_diameter" not in data:
+        raise ProfileError(f"{where}: missing key 'filament_diameter' (required for fdm)")
     return Profile(
         id=path.stem, name=data["name"], technology=data["technology"],
         build_volume=(float(bv[0]), float(bv[1]), float(bv[2])),
         nozzle_diameter=number("nozzle_diameter"), layer_height=number("layer_height"),
         min_feature=number("min_feature"), tolerance=number("tolerance"),
+        max_overhang=number("max_overhang"), density=number("density"), filaments=filaments,
+        filament_diameter=number("filament_diameter") if "filament_diameter" in data else None,
     )

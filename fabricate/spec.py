@@ -16,6 +16,7 @@ from typing import Any
 
 from .errors import SpecError, closest
 from .expr import FUNCTIONS, constant
+from .finish import BASES, ISLANDS
 from .lsystem import Grammar, Modules, parse_axiom, parse_grammar
 
 FORMATS = ("stl", "3mf")
@@ -54,6 +55,8 @@ class Spec:
     turtle: Turtle
     copies: int
     size: float  # largest dimension after scaling, mm; 0 keeps the drawn size
+    base: str    # "none" | "flat" | "plinth" | "auto"
+    islands: str  # "error" | "drop"
     formats: tuple[str, ...]
     source: str  # the spec's text, for the report's hash
 
@@ -75,7 +78,7 @@ _SCHEMA: dict[str, dict[str, Any]] = {
                "heading": [0.0, 0.0, 1.0], "up": [1.0, 0.0, 0.0],
                "tropism": [0.0, 0.0, -1.0], "elasticity": 0.0, "min_step": 0.0},
     "symmetry": {"copies": 1},
-    "print": {"size": 0.0},
+    "print": {"size": 0.0, "base": "auto", "islands": "error"},
     "output": {"formats": list(FORMATS)},
 }
 MAX_ITERATIONS = 64
@@ -186,7 +189,17 @@ def loads(text: str, default_name: str = "spec") -> Spec:
             raise SpecError(f"output.formats: unknown format '{f}'{closest(f, FORMATS)}; "
                             f"valid formats are {list(FORMATS)}")
     size = _nonnegative(values["print"]["size"], "print.size")
-    return Spec(name, lsystem, turtle, copies, size, tuple(dict.fromkeys(formats)), text)
+    base = _choice(values["print"]["base"], "print.base", BASES)
+    islands = _choice(values["print"]["islands"], "print.islands", ISLANDS)
+    return Spec(name, lsystem, turtle, copies, size, base, islands,
+                tuple(dict.fromkeys(formats)), text)
+
+
+def _choice(v: Any, key: str, choices: tuple[str, ...]) -> str:
+    s = _string(v, key)
+    if s not in choices:
+        raise SpecError(f"{key}: '{s}' is not one of {list(choices)}{closest(s, choices)}")
+    return s
 
 
 def _defines(table: Any) -> dict[str, float]:

@@ -30,7 +30,9 @@ def test_auto_needs_min_step():
 
 
 def test_print_size_gives_exactly_that_largest_dimension(tmp_path):
-    s = spec.loads(MINIMAL + "[turtle]\nstep = 3\nradius = 0.5\n[print]\nsize = 57.5\n")
+    # (a flat base would take up to one layer off the height, a plinth add its disc)
+    s = spec.loads(MINIMAL + "[turtle]\nstep = 3\nradius = 0.5\n[print]\nsize = 57.5\n"
+                   'base = "none"\n')
     b = pipeline.build(s, MK4, None)
     lo, hi = b.mesh.bounds()
     assert float(np.max(hi - lo)) == pytest.approx(57.5, abs=MK4.tolerance)

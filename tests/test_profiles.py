@@ -13,8 +13,22 @@ def test_shipped_profiles_load():
         assert all(x > 0 for x in p.build_volume) and p.min_feature > 0 and p.tolerance > 0
 
 
-def test_mk4_build_volume():
-    assert profiles.load("prusa-mk4").build_volume == (250.0, 210.0, 220.0)
+def test_makers_build_volumes():
+    expect = {"prusa-mk4": (250, 210, 220), "prusa-mini": (180, 180, 180),
+              "bambu-x1c": (256, 256, 256), "bambu-a1-mini": (180, 180, 180),
+              "ender3-v3": (220, 220, 250), "elegoo-saturn4-ultra": (218.88, 122.88, 220)}
+    for name, bv in expect.items():
+        assert profiles.load(name).build_volume == tuple(float(x) for x in bv)
+    assert profiles.load("elegoo-saturn4-ultra").technology == "resin"
+    assert profiles.load("elegoo-saturn4-ultra").filament_diameter is None
+
+
+def test_fdm_profile_needs_filament_diameter(tmp_path):
+    p = tmp_path / "nofil.toml"
+    p.write_text("\n".join(ln for ln in (profiles._profile_dir() / "prusa-mk4.toml").read_text()
+                           .splitlines() if not ln.startswith("filament_diameter")))
+    with pytest.raises(ProfileError, match=r"missing key 'filament_diameter' \(required for fdm\)"):
+        profiles.load(str(p))
 
 
 def test_unknown_printer_lists_known_ones():
@@ -27,8 +41,7 @@ def test_profile_by_path_and_malformed_profile(tmp_path):
     good.write_text((profiles._profile_dir() / "prusa-mk4.toml").read_text())
     assert profiles.load(str(good)).id == "mine"
     bad = tmp_path / "bad.toml"
-    bad.write_text('name = "x"\ntechnology = "fdm"\nbuild_volume = [100, 100]\n'
-                   'nozzle_diameter = 0.4\nlayer_height = 0.2\nmin_feature = 0.45\ntolerance = 0.02\n')
+    bad.write_text(good.read_text().replace("build_volume = [250, 210, 220]", "build_volume = [100, 100]"))
     with pytest.raises(ProfileError, match=r"profile bad.toml: build_volume must be three positive numbers"):
         profiles.load(str(bad))
     typo = tmp_path / "typo.toml"

@@ -16,7 +16,8 @@ from fabricate import pipeline, profiles, spec
 from conftest import SAMPLES, slice_to_gcode, slicer_info
 from test_export import read_3mf_strict
 
-PRINTER = profiles.load("prusa-mk4")
+# The smallest FDM bed, contained in every other (tests/test_finish.py)
+PRINTER = profiles.load("prusa-mini")
 
 
 # Reduced iteration counts for the ABOP samples, each a few seconds at most.

@@ -1,0 +1,115 @@
+"""Printability measures of a placed mesh: overhangs, bed contact, thin walls, material."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .mesh import Mesh
+
+# A face this close to z = 0 lies on the bed.
+ON_BED = 1e-4
+
+
+@dataclass(frozen=True)
+class Overhang:
+    area_mm2: float
+    percent: float
+    supports_needed: bool
+
+
+def face_areas_normals(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
+    """(f,) areas in mm² and (f, 3) unit normals (zero for degenerate faces)."""
+    t = mesh.triangles
+    n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    length = np.linalg.norm(n, axis=1)
+    unit = np.divide(n, length[:, None], out=np.zeros_like(n), where=length[:, None] > 0)
+    return length / 2.0, unit
+
+
+def overhang(mesh: Mesh, max_overhang: float, near_bed: float) -> Overhang:
+    """Downward surface leaning more than ``max_overhang`` degrees from vertical, off the bed.
+
+    A face leans φ = asin(-n_z) from vertical; it needs support when φ > max_overhang.
+    Faces centred within ``near_bed`` mm of z = 0 (the profile's nozzle diameter: the
+    first layers, squashed onto the bed) are not counted. Supports are reported as
+    needed when counted faces cover at least 0.5 % of the surface and 1 mm².
+    """
+    area, n = face_areas_normals(mesh)
+    zc = mesh.triangles[:, :, 2].mean(axis=1)
+    steep = (n[:, 2] < -math.sin(math.radians(max_overhang))) & (zc > near_bed)
+    over = float(area[steep].sum())
+    total = float(area.sum())
+    pct = 100.0 * over / total if total > 0 else 0.0
+    return Overhang(over, pct, bool(pct >= 0.5 and over >= 1.0))
+
+
+def bed_contact_area(mesh: Mesh) -> float:
+    """Area in mm² of the faces lying flat on z = 0."""
+    area, n = face_areas_normals(mesh)
+    flat = np.all(mesh.triangles[:, :, 2] < ON_BED, axis=1) & (n[:, 2] < -0.999)
+    return float(area[flat].sum())
+
+
+@dataclass(frozen=True)
+class Thin:
+    thinnest_mm: float   # smallest wall thickness found (inf when none below the search radius)
+    thin_area_mm2: float  # surface whose wall is thinner than the limit
+
+
+def thin_walls(mesh: Mesh, limit: float, seed: int = 0) -> Thin:
+    """Find walls thinner than ``limit`` mm by pairing opposite-facing surface samples.
+
+    Points are sampled on the surface (about 16 per limit² of area); a sample is thin
+    when a sample on a surface facing the other way lies within ``limit`` of it, inside
+    the material as seen from both, near its inward normal. The thickness is the
+    distance along the normal.
+    """
+    area, n = face_areas_normals(mesh)
+    total = float(area.sum())
+    if total <= 0:
+        return Thin(math.inf, 0.0)
+    count = int(min(400_000, max(2_000, 16.0 * total / (limit * limit))))
+    rng = np.random.default_rng(seed)
+    face = rng.choice(len(area), size=count, p=area / total)
+    u, v = rng.random(count), rng.random(count)
+    flip = u + v > 1
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    t = mesh.triangles[face]
+    pts = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    nrm = n[face]
+    tree = cKDTree(pts)
+    pairs = tree.query_pairs(limit, output_type="ndarray")
+    if len(pairs) == 0:
+        return Thin(math.inf, 0.0)
+    a, b = pairs[:, 0], pairs[:, 1]
+    facing = np.einsum("ij,ij->i", nrm[a], nrm[b]) < -0.7
+    a, b = a[facing], b[facing]
+    d = pts[b] - pts[a]
+    depth = -np.einsum("ij,ij->i", d, nrm[a])  # b lies this far inside a's surface
+    back = np.einsum("ij,ij->i", d, nrm[b])    # and a this far inside b's
+    lateral = np.linalg.norm(d + depth[:, None] * nrm[a], axis=1)
+    spacing = math.sqrt(total / count)
+    # Across material both ways (the two faces of a concave crease also face each
+    # other, but from outside), and b close to a's inward normal: far off it, a
+    # round strand's chord is shorter than its diameter.
+    # Depths far below the limit are sample pairs straddling a crease, not walls
+    # (zero-thickness sheets are the self-intersection check's business).
+    floor = 0.1 * limit
+    ok = (depth > floor) & (back > floor) & (lateral <= 0.25 * depth + spacing)
+    a, b, depth = a[ok], b[ok], np.minimum(depth[ok], back[ok])
+    if len(depth) == 0:
+        return Thin(math.inf, 0.0)
+    thin = np.unique(np.concatenate([a, b]))
+    return Thin(float(depth.min()), total * len(thin) / count)
+
+
+def material(volume_mm3: float, density: float, filament_diameter: float | None) -> dict:
+    """Mass in g and, for FDM, filament length in m."""
+    out = {"mass_g": volume_mm3 * density / 1000.0}
+    if filament_diameter:
+        out["filament_m"] = volume_mm3 / (math.pi * (filament_diameter / 2.0) ** 2) / 1000.0
+    return out
