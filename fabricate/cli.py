@@ -15,7 +15,9 @@ from typing import Optional
 
 import typer
 
-from . import __version__, export, inspect, lsystem, pipeline, profiles, turtle
+import numpy as np
+
+from . import __version__, export, inspect, lsystem, pipeline, preview, profiles, turtle
 from . import report as report_mod
 from . import spec as spec_mod
 from .errors import FabricateError
@@ -56,15 +58,19 @@ def build(
     fit: bool = typer.Option(False, "--fit", help="Scale the model down if it is too big for the bed."),
     orient: bool = typer.Option(False, "--orient",
                                 help="Lay the model on the side with the least overhang."),
+    multi_material: bool = typer.Option(
+        False, "--multi-material",
+        help="Write the 3MF as one closed volume per colour (one filament each)."),
 ) -> None:
-    """Build SPEC into a verified STL and 3MF, with a JSON report, in OUT."""
+    """Build SPEC into a verified STL and 3MF, a preview PNG and a JSON report, in OUT."""
     try:
         s = _with_iterations(spec_mod.load(spec), iterations)
         prof = profiles.load(printer)
         n = "auto" if s.lsystem.iterations is None else s.lsystem.iterations
         typer.echo(f"fabricate {__version__}: building {s.name} (n = {n}) for {prof.name}",
                    err=True)
-        built = pipeline.build(s, prof, out, progress=_Progress(), fit=fit, orient=orient)
+        built = pipeline.build(s, prof, out, progress=_Progress(), fit=fit, orient=orient,
+                               multi_material=multi_material)
     except FabricateError as exc:
         _fail(exc)
     typer.echo(summary(built.report))
@@ -143,6 +149,34 @@ def _with_iterations(s: spec_mod.Spec, iterations: Optional[str]) -> spec_mod.Sp
         return s.with_iterations(int(iterations))
     except ValueError:
         raise FabricateError(f"--iterations: '{iterations}' is not a whole number or 'auto'") from None
+
+
+@app.command("preview")
+def preview_cmd(
+    source: Path = typer.Argument(..., help="A spec (.toml) or a mesh (.stl, .3mf)."),
+    printer: str = typer.Option("prusa-mk4", "--printer", "-p",
+                                help="Printer profile for building a spec."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o",
+                                       help="PNG to write (default: next to a mesh, or out/NAME.png)."),
+    iterations: Optional[str] = typer.Option(None, "--iterations", "-n"),
+) -> None:
+    """Render just the preview picture of a spec or of an existing mesh."""
+    try:
+        if source.suffix.lower() in (".stl", ".3mf"):
+            mesh = inspect.load_mesh(source)
+            rgb = np.tile(np.array([[46, 139, 61]], dtype=np.uint8), (len(mesh.faces), 1))
+            png = preview.render(mesh, rgb)
+            target = out or source.with_suffix(".png")
+        else:
+            s = _with_iterations(spec_mod.load(source), iterations)
+            built = pipeline.build(s, profiles.load(printer), None, preview_png=True)
+            png = built.preview
+            target = out or Path("out") / f"{s.name}.png"
+        target.parent.mkdir(parents=True, exist_ok=True)
+        export.atomic_write(target, png)
+    except FabricateError as exc:
+        _fail(exc)
+    typer.echo(f"wrote {target}")
 
 
 @app.command("check")

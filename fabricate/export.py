@@ -11,6 +11,7 @@ import hashlib
 import os
 import uuid
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
 import lib3mf
@@ -60,43 +61,101 @@ def stl_bytes(mesh: Mesh, header: str = "fabricate") -> bytes:
     return head + np.uint32(len(tri)).tobytes() + rec.tobytes()
 
 
-def threemf_bytes(mesh: Mesh, title: str, metadata: dict[str, str]) -> bytes:
+def threemf_bytes(mesh: Mesh, title: str, metadata: dict[str, str],
+                  colors: np.ndarray | None = None,
+                  palette: Sequence[tuple[int, int, int]] = (),
+                  thumbnail: bytes | None = None) -> bytes:
     """A 3MF package with one mesh object, unit millimetre, and ``metadata`` in the model.
 
+    ``colors`` (f,) int64 indexes ``palette`` per triangle (core-spec base materials
+    with display colours); ``thumbnail`` is a PNG stored as the package thumbnail.
     Written by lib3mf, the 3MF Consortium's reference implementation, so that its
     strict reader accepts it.
     """
+    return _package([mesh], [colors], palette, title, metadata, thumbnail, combine=False)
+
+
+def threemf_parts_bytes(parts: Sequence[Mesh], part_colors: Sequence[int],
+                        palette: Sequence[tuple[int, int, int]], title: str,
+                        metadata: dict[str, str], thumbnail: bytes | None = None) -> bytes:
+    """A 3MF whose one object is made of ``parts``, one closed mesh per colour.
+
+    Each part is its own mesh object with its colour; a components object holds
+    them all and is the single build item, so a multi-material slicer sees one
+    object with one volume per filament.
+    """
+    cols = [np.full(len(m.faces), c, dtype=np.int64) for m, c in zip(parts, part_colors)]
+    return _package(list(parts), cols, palette, title, metadata, thumbnail, combine=True)
+
+
+def _package(meshes: Sequence[Mesh], colors: Sequence[np.ndarray | None],
+             palette: Sequence[tuple[int, int, int]], title: str, metadata: dict[str, str],
+             thumbnail: bytes | None, combine: bool) -> bytes:
     wrapper = lib3mf.get_wrapper()
+    lib = wrapper.lib
     model = wrapper.CreateModel()
     model.SetUnit(lib3mf.ModelUnit.MilliMeter)
-    obj = model.AddMeshObject()
-    obj.SetName(title)
-    verts = np.ascontiguousarray(mesh.vertices, dtype=np.float32)
-    faces = np.ascontiguousarray(mesh.faces, dtype=np.uint32)
-    # Hand lib3mf the numpy buffers directly: its Python wrapper would build one
-    # ctypes object per vertex and triangle.
-    vbuf = (lib3mf.Position * len(verts)).from_buffer(verts)
-    fbuf = (lib3mf.Triangle * len(faces)).from_buffer(faces)
-    wrapper.checkError(obj, wrapper.lib.lib3mf_meshobject_setgeometry(
-        obj._handle, ctypes.c_uint64(len(verts)), vbuf, ctypes.c_uint64(len(faces)), fbuf))
-    if not obj.IsManifoldAndOriented():
-        raise FabricateError("internal: lib3mf finds the mesh not manifold and oriented")
-    group = model.GetMetaDataGroup()
-    group.AddMetaData("", "Title", title, "string", False)
+    digest = hashlib.sha256(b"".join(m.vertices.tobytes() + m.faces.tobytes() for m in meshes))
+    digest.update(repr(palette).encode())
+    # lib3mf would draw random UUIDs: derive them from the content so that the same
+    # spec gives a byte-identical file.
+    ident = lambda kind: str(uuid.uuid5(uuid.NAMESPACE_URL, f"fabricate:{digest.hexdigest()}:{kind}"))  # noqa: E731
+    group = None
+    prop_ids: list[int] = []
+    if any(c is not None for c in colors) and palette:
+        group = model.AddBaseMaterialGroup()
+        for i, (r, g, b) in enumerate(palette):
+            prop_ids.append(group.AddMaterial(f"color {i + 1}", wrapper.RGBAToColor(r, g, b, 255)))
+    objects = []
+    for k, (mesh, col) in enumerate(zip(meshes, colors)):
+        obj = model.AddMeshObject()
+        obj.SetName(title if len(meshes) == 1 else f"{title} part {k + 1}")
+        verts = np.ascontiguousarray(mesh.vertices, dtype=np.float32)
+        faces = np.ascontiguousarray(mesh.faces, dtype=np.uint32)
+        # Hand lib3mf the numpy buffers directly: its Python wrapper would build one
+        # ctypes object per vertex and triangle.
+        vbuf = (lib3mf.Position * len(verts)).from_buffer(verts)
+        fbuf = (lib3mf.Triangle * len(faces)).from_buffer(faces)
+        wrapper.checkError(obj, lib.lib3mf_meshobject_setgeometry(
+            obj._handle, ctypes.c_uint64(len(verts)), vbuf, ctypes.c_uint64(len(faces)), fbuf))
+        if not obj.IsManifoldAndOriented():
+            raise FabricateError("internal: lib3mf finds the mesh not manifold and oriented")
+        if group is not None and col is not None:
+            pid = np.asarray(prop_ids, dtype=np.uint32)[np.asarray(col) % len(prop_ids)]
+            props = np.empty((len(faces), 4), dtype=np.uint32)
+            props[:, 0] = group.GetResourceID()
+            props[:, 1:] = pid[:, None]
+            pbuf = (lib3mf.TriangleProperties * len(faces)).from_buffer(props)
+            wrapper.checkError(obj, lib.lib3mf_meshobject_setalltriangleproperties(
+                obj._handle, ctypes.c_uint64(len(faces)), pbuf))
+            obj.SetObjectLevelProperty(group.GetResourceID(), int(pid[0]) if len(pid) else prop_ids[0])
+        obj.SetUUID(ident(f"object {k}"))
+        objects.append(obj)
+    meta = model.GetMetaDataGroup()
+    meta.AddMetaData("", "Title", title, "string", False)
     for key, value in metadata.items():
         # Names outside the core's well-known set must live in a namespace of ours.
         ns = "" if key in _CORE_METADATA else METADATA_NAMESPACE
-        group.AddMetaData(ns, key, value, "string", False)
-    # lib3mf would draw random UUIDs: derive them from the content so that the same
-    # spec gives a byte-identical file.
-    digest = hashlib.sha256(verts.tobytes() + faces.tobytes()).hexdigest()
-    ident = lambda kind: str(uuid.uuid5(uuid.NAMESPACE_URL, f"fabricate:{digest}:{kind}"))  # noqa: E731
-    obj.SetUUID(ident("object"))
-    item = model.AddBuildItem(obj, wrapper.GetIdentityTransform())
-    item.SetUUID(ident("item"))
+        meta.AddMetaData(ns, key, value, "string", False)
+    identity = wrapper.GetIdentityTransform()
+    if combine:
+        whole = model.AddComponentsObject()
+        whole.SetName(title)
+        for obj in objects:
+            whole.AddComponent(obj, identity)
+        whole.SetUUID(ident("components"))
+        items = [model.AddBuildItem(whole, identity)]
+    else:
+        items = [model.AddBuildItem(obj, identity) for obj in objects]
+    for k, item in enumerate(items):
+        item.SetUUID(ident(f"item {k}"))
     model.SetBuildUUID(ident("build"))
+    if thumbnail:
+        att = model.CreatePackageThumbnailAttachment()
+        data = (ctypes.c_uint8 * len(thumbnail)).from_buffer_copy(thumbnail)
+        wrapper.checkError(att, lib.lib3mf_attachment_readfrombuffer(
+            att._handle, ctypes.c_uint64(len(thumbnail)), data))
     writer = model.QueryWriter("3mf")
-    lib = wrapper.lib
     needed = ctypes.c_uint64(0)
     empty = (ctypes.c_uint8 * 0)()
     wrapper.checkError(writer, lib.lib3mf_writer_writetobuffer(

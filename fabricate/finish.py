@@ -23,11 +23,16 @@ def simplify(solid: m3d.Manifold, tolerance: float) -> m3d.Manifold:
 
 def place(solid: m3d.Manifold, build_volume: tuple[float, float, float]) -> m3d.Manifold:
     """Translate ``solid`` to stand on z = 0, centred on the bed (x, y in [0, size])."""
+    return solid.translate(placement(solid, build_volume))
+
+
+def placement(solid: m3d.Manifold, build_volume: tuple[float, float, float]) -> tuple:
+    """The translation :func:`place` applies."""
     box = np.asarray(solid.bounding_box(), dtype=np.float64)
     lo, hi = box[:3], box[3:]
     centre = (lo + hi) / 2.0
-    shift = (build_volume[0] / 2.0 - centre[0], build_volume[1] / 2.0 - centre[1], -lo[2])
-    return solid.translate(shift)
+    return (float(build_volume[0] / 2.0 - centre[0]), float(build_volume[1] / 2.0 - centre[1]),
+            float(-lo[2]))
 
 
 def check_fits(size: np.ndarray, build_volume: tuple[float, float, float], printer: str) -> None:
@@ -79,7 +84,7 @@ def orient(solid: m3d.Manifold, max_overhang: float,
     limit = -np.sin(np.radians(max_overhang))
     best, best_area = ORIENTATIONS[0], None
     for rx, ry in ORIENTATIONS:
-        r = _rotation(rx, ry)
+        r = rotation_matrix(rx, ry)
         nz = unit @ r.T[:, 2]
         z = (t.mean(axis=1) @ r.T)[:, 2]
         steep = (nz < limit) & (z > z.min() + near_bed)
@@ -89,7 +94,7 @@ def orient(solid: m3d.Manifold, max_overhang: float,
     return (solid.rotate((float(best[0]), float(best[1]), 0.0)) if best != (0, 0) else solid), best
 
 
-def _rotation(rx: float, ry: float) -> np.ndarray:
+def rotation_matrix(rx: float, ry: float) -> np.ndarray:
     """The matrix of manifold3d's rotate((rx, ry, 0)): about x first, then y."""
     a, b = np.radians(rx), np.radians(ry)
     mx = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
@@ -111,16 +116,19 @@ def choose_base(solid: m3d.Manifold, base: str, cut: float) -> str:
 
 
 def apply_base(solid: m3d.Manifold, base: str, cut: float, plinth_height: float,
-               overlap: float, build_volume: tuple[float, float, float]) -> m3d.Manifold:
+               overlap: float, build_volume: tuple[float, float, float]
+               ) -> tuple[m3d.Manifold, list[tuple]]:
     """Give the model something to stand on; the result's lowest point is at z = 0.
 
     ``flat`` cuts it with the plane ``cut`` mm above its lowest point; ``plinth``
     sinks its lowest ``overlap`` mm into a disc ``plinth_height`` mm thick under its
     lowest region, a third of its width across (at least 16 mm, at most the bed).
+    Returns the solid and the operations done, for :func:`replay`.
     """
     box = np.asarray(solid.bounding_box(), dtype=np.float64)
+    ops: list[tuple] = []
     if base == "flat":
-        solid = solid.trim_by_plane((0.0, 0.0, 1.0), float(box[2] + cut))
+        ops.append(("trim", float(box[2] + cut)))
     elif base == "plinth":
         size = box[3:] - box[:3]
         mm = solid.to_mesh64()
@@ -130,8 +138,25 @@ def apply_base(solid: m3d.Manifold, base: str, cut: float, plinth_height: float,
         radius = min(max(8.0, max(size[0], size[1]) / 6.0), min(build_volume[:2]) / 2.0 - 1.0)
         disc = m3d.Manifold.cylinder(plinth_height, radius, radius, 96).translate(
             (float(cx), float(cy), 0.0))
-        solid = m3d.Manifold.batch_boolean(
-            [solid.translate((0.0, 0.0, plinth_height - overlap - float(box[2]))), disc],
-            m3d.OpType.Add)
+        ops += [("translate", (0.0, 0.0, plinth_height - overlap - float(box[2]))),
+                ("add", disc)]
+    solid = replay(solid, ops, parts_only=False)
     box = np.asarray(solid.bounding_box(), dtype=np.float64)
-    return solid.translate((0.0, 0.0, -float(box[2])))
+    ops.append(("translate", (0.0, 0.0, -float(box[2]))))
+    return solid.translate(ops[-1][1]), ops
+
+
+def replay(solid: m3d.Manifold, ops: list[tuple], parts_only: bool = True) -> m3d.Manifold:
+    """Apply recorded finishing operations to ``solid`` in the same order, with the same
+    floating-point steps, so its surfaces coincide exactly with the finished model's.
+    ``parts_only`` skips adding the plinth (a part of no colour)."""
+    for op, arg in ops:
+        if op == "rotate":
+            solid = solid.rotate(arg)
+        elif op == "translate":
+            solid = solid.translate(arg)
+        elif op == "trim":
+            solid = solid.trim_by_plane((0.0, 0.0, 1.0), arg)
+        elif op == "add" and not parts_only:
+            solid = m3d.Manifold.batch_boolean([solid, arg], m3d.OpType.Add)
+    return solid

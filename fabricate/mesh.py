@@ -20,21 +20,28 @@ class Mesh:
         Counter-clockwise seen from outside.
     source : (f,) int64
         Index of the segment (capsule) each triangle came from, -1 if unknown.
+    section : (f,) int64
+        Radial copy the triangle's capsule was rotated into (0 without symmetry).
     """
 
     vertices: np.ndarray
     faces: np.ndarray
     source: np.ndarray
+    section: np.ndarray = None  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         f = len(self.faces)
+        if self.section is None:
+            object.__setattr__(self, "section", np.zeros(f, dtype=np.int64))
+        if self.section.shape != (f,):
+            raise ValueError("Mesh.section: expected (f,)")
         if self.vertices.ndim != 2 or self.vertices.shape[1] != 3 or self.vertices.dtype != np.float64:
             raise ValueError("Mesh.vertices: expected float64 (v, 3)")
         if self.faces.shape != (f, 3) or self.faces.dtype != np.int64:
             raise ValueError("Mesh.faces: expected int64 (f, 3)")
         if self.source.shape != (f,) or self.source.dtype != np.int64:
             raise ValueError("Mesh.source: expected int64 (f,)")
-        for a in (self.vertices, self.faces, self.source):
+        for a in (self.vertices, self.faces, self.source, self.section):
             a.flags.writeable = False
 
     @property
@@ -59,11 +66,15 @@ class Mesh:
 GRID = 2.0 ** -16
 
 
-def from_manifold(solid: m3d.Manifold, id_to_source: dict[int, int] | None = None) -> Mesh:
+def from_manifold(solid: m3d.Manifold, id_to_source: dict[int, int] | None = None,
+                  copies: int = 1, frame: np.ndarray | None = None) -> Mesh:
     """The mesh a file reader will see: snapped float32 positions, equal positions welded.
 
-    ``id_to_source`` maps manifold original IDs to segment indices. Triangles that
-    welding collapses to zero area are dropped, as STL readers do.
+    ``id_to_source`` maps manifold original IDs to segment indices. Each triangle's
+    section is read from the rotation manifold3d recorded for its run (the copies of
+    one section share IDs but not transforms), after undoing ``frame`` (3, 3), the
+    rotation applied to the whole solid since. Triangles that welding collapses to
+    zero area are dropped, as STL readers do.
     """
     mm = solid.to_mesh64()
     verts = (np.round(np.asarray(mm.vert_properties, dtype=np.float64)[:, :3] / GRID)
@@ -77,9 +88,18 @@ def from_manifold(solid: m3d.Manifold, id_to_source: dict[int, int] | None = Non
         source = lookup(ids) if len(ids) else ids
     else:
         source = np.full(len(faces), -1, dtype=np.int64)
+    section = np.zeros(len(faces), dtype=np.int64)
+    if copies > 1 and len(run_ids):
+        rt = np.asarray(mm.run_transform, dtype=np.float64).reshape(-1, 4, 3)[:, :3, :]
+        # run_transform rows: the images of x, y, z; undo the later whole-solid rotation
+        rot = np.einsum("ij,rkj->rki", (frame if frame is not None else np.eye(3)).T, rt)
+        angle = np.degrees(np.arctan2(rot[:, 0, 1], rot[:, 0, 0])) % 360.0
+        run_section = np.round(angle / (360.0 / copies)).astype(np.int64) % copies
+        section = np.repeat(run_section, np.diff(run_index) // 3)
     uniq, inverse = np.unique(verts, axis=0, return_inverse=True)
     faces = inverse.reshape(-1)[faces]
     keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])
-    faces, source = faces[keep], source[keep]
+    faces, source, section = faces[keep], source[keep], section[keep]
     used, faces = np.unique(faces, return_inverse=True)
-    return Mesh(uniq[used].astype(np.float64), faces.reshape(-1, 3).astype(np.int64), source)
+    return Mesh(uniq[used].astype(np.float64), faces.reshape(-1, 3).astype(np.int64), source,
+                section)

@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from . import (__version__, analysis, checks, export, finish, lsystem, reduce, report, solids,
-               turtle, union)
+from . import (__version__, analysis, checks, colors, export, finish, lsystem, materials,
+               preview, reduce, report, solids, turtle, union)
 from .errors import FabricateError, GeometryError, SpecError
 from .mesh import Mesh, from_manifold
 from .profiles import Profile, Tolerances
@@ -45,6 +45,7 @@ class Built:
     mesh: Mesh
     report: dict[str, Any]
     outputs: tuple[Path, ...]
+    preview: bytes | None = None  # the PNG, when rendered
 
 
 class _Stages:
@@ -126,11 +127,14 @@ def draw(spec: Spec) -> tuple[Segments, Polygons, int]:
 
 
 def build(spec: Spec, profile: Profile, out_dir: Path | None,
-          progress: Progress | None = None, fit: bool = False, orient: bool = False) -> Built:
+          progress: Progress | None = None, fit: bool = False, orient: bool = False,
+          multi_material: bool = False, preview_png: bool = True) -> Built:
     """Run the whole pipeline; write the outputs into ``out_dir`` (None: write nothing).
 
     ``fit`` scales a model that is too large for the build volume down to fit;
-    ``orient`` lays it on the side with the least overhang.
+    ``orient`` lays it on the side with the least overhang; ``multi_material`` writes
+    the 3MF as one closed volume per colour; ``preview_png`` renders ``<name>.png``
+    (also the 3MF's thumbnail).
     """
     tol = Tolerances.from_profile(profile)
     stage = _Stages(progress)
@@ -182,6 +186,27 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         over = analysis.overhang(mesh, profile.max_overhang, profile.nozzle_diameter)
         contact = analysis.bed_contact_area(mesh)
         deviation = _deviation(info["exact_mesh"], mesh) if simplified else 0.0
+    with stage("color"):
+        keys = colors.part_keys(reduced, poly, spec.color_by, info["plate_owner"])
+        tri_color, color_keys, _ = colors.compact(colors.triangle_keys(mesh, keys, spec.color_by))
+        palette = [spec.palette[int(k) % len(spec.palette)] for k in color_keys]
+        parts_3mf = None
+        merged = 0
+        if multi_material:
+            found, merged = materials.regions(
+                info["parts"], keys, spec.color_by, spec.copies, info["exact_solid"],
+                info["ops"], profile.filaments)
+            parts_3mf = [(k, from_manifold(r)) for k, r in found]
+            for k, part in parts_3mf:
+                pv = checks.measure(part)
+                if not (pv.watertight and pv.non_manifold_vertices == 0 and pv.volume_mm3 > 0):
+                    raise GeometryError(f"the region of colour {k + 1} is not a closed volume: "
+                                        + "; ".join(pv.problems()))
+    png = None
+    if preview_png:
+        with stage("preview"):
+            rgb = np.asarray(palette, dtype=np.uint8)[tri_color]
+            png = preview.render(mesh, rgb)
 
     rep: dict[str, Any] = {
         "name": spec.name,
@@ -208,6 +233,11 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         "overhang_percent": over.percent,
         "supports_needed": over.supports_needed,
         "simplification_deviation_mm": deviation,
+        "color_by": spec.color_by,
+        "colors": len(color_keys),
+        "palette": ["#%02x%02x%02x" % c for c in palette],
+        "multi_material_parts": len(parts_3mf) if parts_3mf is not None else 0,
+        "colors_merged": merged,
         "bodies": verification.bodies,
         "genus": verification.genus,
         "watertight": verification.watertight,
@@ -225,10 +255,19 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
             if "stl" in spec.formats:
                 files.append((out_dir / f"{spec.name}.stl",
                               export.stl_bytes(mesh, f"fabricate {__version__} {spec.name}")))
+            meta = {"Application": f"fabricate {__version__}", "spec_sha256": rep["spec_sha256"]}
+            thumb = preview.thumbnail(png) if png else None
             if "3mf" in spec.formats:
-                files.append((out_dir / f"{spec.name}.3mf", export.threemf_bytes(
-                    mesh, spec.name, {"Application": f"fabricate {__version__}",
-                                      "spec_sha256": rep["spec_sha256"]})))
+                if parts_3mf is not None:
+                    data = export.threemf_parts_bytes(
+                        [m for _, m in parts_3mf], [k for k, _ in parts_3mf],
+                        [spec.palette[int(k) % len(spec.palette)] for k in range(max(
+                            [k for k, _ in parts_3mf]) + 1)], spec.name, meta, thumb)
+                else:
+                    data = export.threemf_bytes(mesh, spec.name, meta, tri_color, palette, thumb)
+                files.append((out_dir / f"{spec.name}.3mf", data))
+            if png:
+                files.append((out_dir / f"{spec.name}.png", png))
             for path, data in files:
                 export.atomic_write(path, data)
                 outputs.append(path)
@@ -238,7 +277,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         path = out_dir / f"{spec.name}.report.json"
         export.atomic_write(path, report.to_json(rep))
         outputs.append(path)
-    return Built(mesh, rep, tuple(outputs))
+    return Built(mesh, rep, tuple(outputs), png)
 
 
 def fit_scale(seg: Segments, poly: Polygons, copies: int, size: float,
@@ -304,13 +343,20 @@ def _finish(exact, plan: _Plan, build_volume) -> tuple[Any, dict[str, Any]]:
     if plan.orient:
         solid, orientation = finish.orient(solid, plan.max_overhang, plan.near_bed)
     base = finish.choose_base(solid, plan.base, plan.cut)
-    solid = finish.apply_base(solid, base, plan.cut, plan.plinth_height, plan.overlap,
-                              build_volume)
+    solid, ops = finish.apply_base(solid, base, plan.cut, plan.plinth_height, plan.overlap,
+                                   build_volume)
+    if orientation != (0, 0):
+        ops.insert(0, ("rotate", (float(orientation[0]), float(orientation[1]), 0.0)))
     info = {"base": base, "orientation": orientation, "dropped": dropped,
             "dropped_volume": dropped_volume, "plinth_area": 0.0}
     if base == "plinth":
         info["plinth_area"] = float(solid.slice(plan.plinth_height / 2.0).area())
-    return finish.place(solid, build_volume), info
+    ops.append(("translate", finish.placement(solid, build_volume)))
+    info["ops"] = ops  # to bring the parts where the model went (materials.regions)
+    info["rotation"] = finish.rotation_matrix(*orientation)
+    solid = solid.translate(ops[-1][1])
+    info["exact_solid"] = solid
+    return solid, info
 
 
 def _deviation(exact: Mesh, simplified: Mesh) -> float:
@@ -334,7 +380,7 @@ def _solidify_verified(seg: Segments, poly: Polygons, copies: int, tol: Toleranc
     """
     rng = np.random.default_rng(ROLL_SEED)
     roll = rng.uniform(0.0, 2.0 * np.pi, len(seg))
-    plate_parts, _ = solids.plates(poly, thickness)
+    plate_parts, plate_owner = solids.plates(poly, thickness)
     last: checks.Verification | None = None
     for attempt in range(1, MAX_ATTEMPTS + 1):
         parts = solids.capsules(seg, tol.chord_error, roll)
@@ -345,10 +391,12 @@ def _solidify_verified(seg: Segments, poly: Polygons, copies: int, tol: Toleranc
         exact, info = _finish(exact, plan, tol.build_volume)
         for simplified, candidate in ((True, finish.simplify(exact, tol.chord_error)),
                                       (False, exact)):
-            mesh = from_manifold(candidate, id_to_source)
+            mesh = from_manifold(candidate, id_to_source, copies, info["rotation"])
             v = checks.measure(mesh)
             if v.ok:
                 info["exact_mesh"] = from_manifold(exact) if simplified else mesh
+                info["parts"] = parts + plate_parts
+                info["plate_owner"] = np.asarray(plate_owner, dtype=np.int64)
                 return candidate, mesh, v, attempt, simplified, info
             last = v
         # Near-coplanar facets of overlapping capsules leave float-precision folds

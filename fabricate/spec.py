@@ -16,6 +16,7 @@ from typing import Any
 
 from .errors import SpecError, closest
 from .expr import FUNCTIONS, constant
+from .colors import COLOR_BY, DEFAULT_PALETTE, parse_palette
 from .finish import BASES, ISLANDS
 from .lsystem import Grammar, Modules, parse_axiom, parse_grammar
 
@@ -58,6 +59,8 @@ class Spec:
     base: str    # "none" | "flat" | "plinth" | "auto"
     islands: str  # "error" | "drop"
     formats: tuple[str, ...]
+    color_by: str  # "depth" | "section" | "none"
+    palette: tuple[tuple[int, int, int], ...]
     source: str  # the spec's text, for the report's hash
 
     def with_iterations(self, iterations: int | None) -> "Spec":
@@ -79,9 +82,10 @@ _SCHEMA: dict[str, dict[str, Any]] = {
                "tropism": [0.0, 0.0, -1.0], "elasticity": 0.0, "min_step": 0.0},
     "symmetry": {"copies": 1},
     "print": {"size": 0.0, "base": "auto", "islands": "error"},
-    "output": {"formats": list(FORMATS)},
+    "output": {"formats": list(FORMATS), "color_by": "depth", "palette": None},
 }
 MAX_ITERATIONS = 64
+DEFAULT_PALETTE_RGB = parse_palette(list(DEFAULT_PALETTE))
 
 
 def load(path: str | Path) -> Spec:
@@ -191,8 +195,11 @@ def loads(text: str, default_name: str = "spec") -> Spec:
     size = _nonnegative(values["print"]["size"], "print.size")
     base = _choice(values["print"]["base"], "print.base", BASES)
     islands = _choice(values["print"]["islands"], "print.islands", ISLANDS)
+    color_by = _choice(values["output"]["color_by"], "output.color_by", COLOR_BY)
+    palette = (DEFAULT_PALETTE_RGB if values["output"]["palette"] is None
+               else parse_palette(values["output"]["palette"]))
     return Spec(name, lsystem, turtle, copies, size, base, islands,
-                tuple(dict.fromkeys(formats)), text)
+                tuple(dict.fromkeys(formats)), color_by, palette, text)
 
 
 def _choice(v: Any, key: str, choices: tuple[str, ...]) -> str:

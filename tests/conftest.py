@@ -49,14 +49,15 @@ def slicer_info(path: Path) -> dict[str, str]:
     return info
 
 
-def slice_to_gcode(path: Path, build_volume: tuple[float, float, float], tmp: Path) -> Path:
+def slice_to_gcode(path: Path, build_volume: tuple[float, float, float], tmp: Path,
+                   extra: list[str] | None = None) -> Path:
     """Slice ``path`` on a bed of ``build_volume``; return the G-code path."""
     x, y, z = build_volume
     gcode = tmp / (path.stem + path.suffix.replace(".", "_") + ".gcode")
     out = subprocess.run(
         [prusa_slicer(), "--export-gcode", "--bed-shape", f"0x0,{x:g}x0,{x:g}x{y:g},0x{y:g}",
          "--max-print-height", f"{z:g}", "--nozzle-diameter", "0.4", "--layer-height", "0.2",
-         "-o", str(gcode), str(path)],
+         *(extra or []), "-o", str(gcode), str(path)],
         capture_output=True, text=True, timeout=600)
     log = out.stdout + out.stderr
     assert out.returncode == 0, log[-2000:]

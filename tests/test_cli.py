@@ -66,7 +66,7 @@ def test_build_writes_outputs_and_report(tmp_path):
     r = run("build", p, "--printer", "prusa-mk4", "--out", tmp_path / "o", "--iterations", "2")
     assert r.returncode == 0, r.stderr
     names = sorted(x.name for x in (tmp_path / "o").iterdir())
-    assert names == ["mini.3mf", "mini.report.json", "mini.stl"]
+    assert names == ["mini.3mf", "mini.png", "mini.report.json", "mini.stl"]
     rep = json.loads((tmp_path / "o" / "mini.report.json").read_text())
     assert rep["segments"] == 9  # F -> F[+F]F twice: 3² segments
     assert rep["iterations"] == 2 and rep["watertight"] is True and rep["bodies"] == 1

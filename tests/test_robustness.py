@@ -58,7 +58,7 @@ def test_failure_inside_the_writer_keeps_earlier_outputs(tmp_path, monkeypatch):
     before = {q.name: q.read_bytes() for q in first.outputs}
     from fabricate import export
 
-    def broken(mesh, title, meta):
+    def broken(*args, **kwargs):
         raise RuntimeError("writer exploded")
 
     monkeypatch.setattr(export, "threemf_bytes", broken)

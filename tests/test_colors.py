@@ -1,0 +1,199 @@
+"""Colour per depth or section in the 3MF, one volume per colour, and the preview picture."""
+
+from __future__ import annotations
+
+import io
+import zipfile
+
+import lib3mf
+import manifold3d as m3d
+import numpy as np
+import pytest
+from PIL import Image
+from typer.testing import CliRunner
+
+from fabricate import pipeline, profiles, spec, turtle
+from fabricate.cli import app
+from fabricate.segments import radial_copies
+
+from conftest import slice_to_gcode, slicer_info
+from test_export import read_3mf_strict
+
+X1C = profiles.load("bambu-x1c")  # four filaments
+FLOWER = """name = "c"
+[lsystem]
+axiom = "F"
+iterations = 2
+angle = 30
+rules = ["F -> F[+F]F[-F]F"]
+[turtle]
+step = 40
+step_scale = 0.3333333333333333
+radius = 0.8
+heading = [1, 0, 0]
+up = [0, 0, 1]
+[symmetry]
+copies = {copies}
+[print]
+base = "none"
+[output]
+color_by = "{mode}"
+"""
+
+
+def mesh_objects(model):
+    objs, out = model.GetMeshObjects(), []
+    while objs.MoveNext():
+        out.append(objs.GetCurrentMeshObject())
+    return out
+
+
+def triangle_colors(obj, model):
+    """(f,) packed RGBA of every triangle, read back by lib3mf."""
+    props = obj.GetAllTriangleProperties()
+    groups = {}
+    out = []
+    for p in props:
+        g = groups.get(p.ResourceID)
+        if g is None:
+            g = groups[p.ResourceID] = model.GetBaseMaterialGroupByID(p.ResourceID)
+        c = g.GetDisplayColor(p.PropertyIDs[0])
+        out.append((c.Red, c.Green, c.Blue, c.Alpha))
+    return out
+
+
+@pytest.fixture(scope="module")
+def depth_build(tmp_path_factory):
+    out = tmp_path_factory.mktemp("depth")
+    s = spec.loads(FLOWER.format(copies=3, mode="depth"))
+    return s, pipeline.build(s, X1C, out), out
+
+
+def test_depth_colours_count_the_bracket_depths(depth_build, tmp_path):
+    s, b, out = depth_build
+    seg, _ = turtle.interpret(pipeline.derive(s)[0], s.turtle, s.lsystem.angle, 2)
+    model, warnings = read_3mf_strict((out / "c.3mf").read_bytes(), tmp_path)
+    assert warnings == []
+    (obj,) = mesh_objects(model)
+    colours = set(triangle_colors(obj, model))
+    assert len(colours) == len(set(seg.depth.tolist())) == 3
+    assert b.report["colors"] == 3
+
+
+def test_section_colours_count_the_copies(tmp_path):
+    s = spec.loads(FLOWER.format(copies=5, mode="section"))
+    pipeline.build(s, X1C, tmp_path)
+    model, warnings = read_3mf_strict((tmp_path / "c.3mf").read_bytes(), tmp_path)
+    assert warnings == []
+    (obj,) = mesh_objects(model)
+    assert len(set(triangle_colors(obj, model))) == 5
+
+
+def test_every_triangle_has_the_colour_of_a_capsule_it_touches(depth_build, tmp_path):
+    s, b, out = depth_build
+    seg0, _ = turtle.interpret(pipeline.derive(s)[0], s.turtle, s.lsystem.angle, 2)
+    seg = radial_copies(seg0, s.copies)
+    model, _ = read_3mf_strict((out / "c.3mf").read_bytes(), tmp_path)
+    (obj,) = mesh_objects(model)
+    v = np.array([p.Coordinates[0:3] for p in obj.GetVertices()])
+    f = np.array([t.Indices[0:3] for t in obj.GetTriangleIndices()])
+    cols = triangle_colors(obj, model)
+    palette = [tuple(int(h[i:i + 2], 16) for i in (1, 3, 5)) for h in b.report["palette"]]
+    depth_of = {c + (255,): d for d, c in zip(sorted(set(seg.depth.tolist())), palette)}
+    # the mesh was moved onto the bed: move the skeleton the same way
+    r = seg.radius[0]
+    lo = np.minimum(seg.start, seg.end).min(0) - r
+    hi = np.maximum(seg.start, seg.end).max(0) + r
+    shift = (v.min(0) + v.max(0)) / 2 - (lo + hi) / 2
+    shift[2] = v.min(0)[2] - lo[2]
+    a, e = seg.start + shift, seg.end + shift
+    rng = np.random.default_rng(1)
+    for i in rng.choice(len(f), 400, replace=False):
+        c = v[f[i]].mean(axis=0)
+        mine = seg.depth == depth_of[cols[i]]
+        d = e[mine] - a[mine]
+        t = np.clip(((c - a[mine]) * d).sum(1) / (d * d).sum(1), 0, 1)
+        dist = np.linalg.norm(c - (a[mine] + t[:, None] * d), axis=1)
+        # on the surface of one of its colour's capsules (radius r, facets within tolerance)
+        assert np.abs(dist - r).min() <= X1C.tolerance + 0.05, i
+
+
+def test_thumbnail_is_a_png_with_the_opc_relationship(depth_build):
+    _, _, out = depth_build
+    z = zipfile.ZipFile(out / "c.3mf")
+    rels = z.read("_rels/.rels").decode()
+    assert "http://schemas.openxmlformats.org/package/2006/relationships/metadata/thumbnail" in rels
+    assert "/Metadata/thumbnail.png" in rels
+    img = Image.open(io.BytesIO(z.read("Metadata/thumbnail.png")))
+    img.verify()
+    assert img.format == "PNG"
+    pic = Image.open(out / "c.png")
+    assert pic.format == "PNG" and pic.size == (800, 600)
+    assert len(pic.convert("RGB").getcolors(maxcolors=1 << 24)) > 50  # shaded, coloured, not blank
+
+
+@pytest.fixture(scope="module")
+def multi_build(tmp_path_factory):
+    out = tmp_path_factory.mktemp("multi")
+    s = spec.loads(FLOWER.format(copies=3, mode="depth"))
+    return s, pipeline.build(s, X1C, out, multi_material=True), out
+
+
+def test_multi_material_parts_are_closed_disjoint_and_make_the_solid(multi_build, tmp_path):
+    s, b, out = multi_build
+    model, warnings = read_3mf_strict((out / "c.3mf").read_bytes(), tmp_path)
+    assert warnings == []
+    objs = mesh_objects(model)
+    assert len(objs) == 3 == b.report["multi_material_parts"]
+    solids = []
+    for obj in objs:
+        assert obj.IsManifoldAndOriented()
+        v = np.array([p.Coordinates[0:3] for p in obj.GetVertices()], dtype=np.float32)
+        f = np.array([t.Indices[0:3] for t in obj.GetTriangleIndices()], dtype=np.uint32)
+        m = m3d.Manifold(m3d.Mesh(vert_properties=v, tri_verts=f))
+        assert m.status() == m3d.Error.NoError
+        solids.append(m)
+    total = b.report["volume_mm3"]
+    for i in range(len(solids)):
+        for j in range(i + 1, len(solids)):
+            assert (solids[i] ^ solids[j]).volume() < 1e-6 * total
+    assert sum(m.volume() for m in solids) == pytest.approx(total, rel=1e-3)
+    # one colour per part
+    colours = [set(triangle_colors(o, model)) for o in objs]
+    assert all(len(c) == 1 for c in colours) and len(set.union(*colours)) == 3
+
+
+def test_filament_count_caps_the_parts(tmp_path):
+    s = spec.loads(FLOWER.format(copies=3, mode="depth"))
+    b = pipeline.build(s, profiles.load("prusa-mk4"), tmp_path, multi_material=True)
+    assert b.report["multi_material_parts"] == 1 and b.report["colors_merged"] == 2
+
+
+@pytest.mark.parametrize("which", ["single", "multi"])
+def test_prusaslicer_loads_and_slices_both_3mf_forms(depth_build, multi_build, which, tmp_path):
+    _, b, out = depth_build if which == "single" else multi_build
+    f = out / "c.3mf"
+    info = slicer_info(f)
+    assert info.get("manifold") == "yes"
+    # the parts of the multi-material form sit where they belong: do not rearrange them
+    slice_to_gcode(f, X1C.build_volume, tmp_path, extra=["--dont-arrange"])
+
+
+def test_preview_command_for_a_spec_and_a_mesh(tmp_path, depth_build):
+    _, _, out = depth_build
+    p = tmp_path / "f.toml"
+    p.write_text(FLOWER.format(copies=2, mode="depth"))
+    r = CliRunner().invoke(app, ["preview", str(p), "--out", str(tmp_path / "f.png")])
+    assert r.exit_code == 0, r.output
+    assert Image.open(tmp_path / "f.png").format == "PNG"
+    r = CliRunner().invoke(app, ["preview", str(out / "c.stl"), "--out", str(tmp_path / "m.png")])
+    assert r.exit_code == 0, r.output
+    assert Image.open(tmp_path / "m.png").size == (800, 600)
+
+
+def test_palette_is_validated():
+    from fabricate.errors import SpecError
+    with pytest.raises(SpecError, match=r"output\.palette\[2\]: 'green' is not a colour"):
+        spec.loads(FLOWER.format(copies=1, mode="depth") + 'palette = ["#00ff00", "green"]\n')
+    with pytest.raises(SpecError, match=r"output\.color_by: 'level' is not one of"):
+        spec.loads(FLOWER.format(copies=1, mode="level"))
