@@ -169,7 +169,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         thin = base.radius < tol.min_radius
         if thin.any():
             base = replace(base, radius=np.maximum(base.radius, tol.min_radius))
-        reduced = reduce.merge_collinear(base)
+        reduced = reduce.drop_buried(reduce.merge_collinear(base), tol.chord_error)
     lo, hi = _bounds(reduced, poly, spec.copies)
     finish.check_fits(hi - lo, tol.build_volume, profile.name)
 

@@ -13,6 +13,7 @@ capsules produce slivers.
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .segments import Segments
 
@@ -90,3 +91,52 @@ def merge_collinear(seg: Segments) -> Segments:
                     np.concatenate([np.array(depth, dtype=np.int64),
                                     seg.depth[points]])[order],
                     seg.section[src][order], seg.color[src][order])
+
+
+def drop_buried(seg: Segments, chord_error: float) -> Segments:
+    """Drop every segment whose capsule lies inside one other capsule.
+
+    Capsule i (a, b, r) is inside capsule j when both of i's end points are within
+    ``r_j - chord_error - r_i`` of j's axis: distance to a segment is convex along
+    a segment, so then every point of i's axis is, and the round capsule of i lies
+    in the round capsule of radius r_j - chord_error, which the polygonal capsule j
+    contains (solids.sides_for keeps every facet within ``chord_error``). The
+    polygonal capsule i lies inside its round one, so the union does not change.
+    Containment needs r_i < r_j, so no two segments drop each other.
+    Candidate pairs come from a KD-tree over points spaced along the axes.
+    """
+    n = len(seg)
+    if n < 2:
+        return seg
+    r = seg.radius
+    d = seg.end - seg.start
+    length = np.linalg.norm(d, axis=1)
+    # Points every (smallest radius) along each axis: a buried segment's end points lie
+    # within r_j of j's axis, so within r_j + spacing of one of j's points.
+    spacing = max(float(r.min()), 1e-6)
+    counts = np.minimum(np.ceil(length / spacing).astype(np.int64) + 1, 100_000)
+    owner = np.repeat(np.arange(n), counts)
+    frac = np.concatenate([np.linspace(0.0, 1.0, c) for c in counts])
+    pts = seg.start[owner] + d[owner] * frac[:, None]
+    tree = cKDTree(pts)
+    reach = float(r.max()) + spacing
+    dropped = np.zeros(n, dtype=bool)
+    order = np.argsort(r)  # thinnest first; only fatter segments can hold them
+    ends = np.concatenate([seg.start, seg.end])
+    near = tree.query_ball_point(ends, reach)
+    for i in order:
+        limit_i = r[i] + chord_error
+        cand = np.unique(owner[np.concatenate([near[i], near[i + n]]).astype(np.int64)])
+        cand = cand[r[cand] > limit_i]
+        if not len(cand):
+            continue
+        a, dj = seg.start[cand], d[cand]
+        dd = np.maximum(np.einsum("ij,ij->i", dj, dj), 1e-300)
+        ok = np.ones(len(cand), dtype=bool)
+        for p in (seg.start[i], seg.end[i]):
+            t = np.clip(np.einsum("ij,ij->i", p - a, dj) / dd, 0.0, 1.0)
+            dist = np.linalg.norm(p - (a + t[:, None] * dj), axis=1)
+            ok &= dist + limit_i <= r[cand]
+        if ok.any():
+            dropped[i] = True
+    return seg.select(~dropped) if dropped.any() else seg

@@ -61,3 +61,21 @@ def test_merging_keeps_the_union_volume():
     assert len(m) == 5
     vol = [union.solidify(solids.capsules(x, 0.02, np.zeros(len(x)))).volume() for x in (s, m)]
     assert abs(vol[0] - vol[1]) <= 1e-6 * vol[0]
+
+
+def test_buried_capsules_are_dropped_and_the_union_is_unchanged():
+    # A fat trunk with thin twigs inside it and one sticking out.
+    starts = [[0, 0, 0], [1, 0, 0], [2, 0.3, 0], [5, 0, 0]]
+    ends = [[10, 0, 0], [3, 0.5, 0], [4, -0.5, 0.2], [5, 3, 0]]
+    s = Segments(np.asarray(starts, float), np.asarray(ends, float),
+                 np.array([2.0, 0.5, 0.6, 0.5]), np.zeros(4, np.int64), np.zeros(4, np.int64))
+    d = reduce.drop_buried(s, 0.02)
+    assert len(d) == 2  # the two twigs inside the trunk are gone
+    assert d.end.tolist() == [[10, 0, 0], [5, 3, 0]]
+    vol = [union.solidify(solids.capsules(x, 0.02, np.zeros(len(x)))).volume() for x in (s, d)]
+    assert abs(vol[0] - vol[1]) <= 1e-9 * vol[0]
+
+
+def test_equal_capsules_never_drop_each_other():
+    s = seg_of([[0, 0, 0], [0, 0, 0]], [[1, 0, 0], [0, 1, 0]], radius=1.0)
+    assert len(reduce.drop_buried(s, 0.02)) == 2
