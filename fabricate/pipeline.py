@@ -119,13 +119,6 @@ def _shortest_step(mods: lsystem.Modules, spec: Spec, n: int) -> float:
     return min(lengths, default=float("inf"))
 
 
-def draw(spec: Spec) -> tuple[Segments, Polygons, int]:
-    """The turtle's figure for one section, and the iteration count used."""
-    mods, n = derive(spec)
-    seg, poly = turtle.interpret(mods, spec.turtle, spec.lsystem.angle, n)
-    return seg, poly, n
-
-
 def build(spec: Spec, profile: Profile, out_dir: Path | None,
           progress: Progress | None = None, fit: bool = False, orient: bool = False,
           multi_material: bool = False, preview_png: bool = True) -> Built:
@@ -225,7 +218,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         "thinnest_strand_mm": {"drawn": thinnest_before,
                                "printed": float(2.0 * reduced.radius.min()) if len(reduced) else None},
         "base": info["base"],
-        "base_contact_mm2": contact if info["base"] != "plinth" else info["plinth_area"],
+        "base_contact_mm2": contact,
         "orientation_deg": list(info["orientation"]),
         "islands_dropped": info["dropped"],
         "islands_dropped_mm3": info["dropped_volume"],
@@ -251,23 +244,8 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
     if out_dir is not None:
         with stage("export"):
             export.remove_stale_parts(out_dir, spec.name)
-            files: list[tuple[Path, bytes]] = []
-            if "stl" in spec.formats:
-                files.append((out_dir / f"{spec.name}.stl",
-                              export.stl_bytes(mesh, f"fabricate {__version__} {spec.name}")))
-            meta = {"Application": f"fabricate {__version__}", "spec_sha256": rep["spec_sha256"]}
-            thumb = preview.thumbnail(png) if png else None
-            if "3mf" in spec.formats:
-                if parts_3mf is not None:
-                    data = export.threemf_parts_bytes(
-                        [m for _, m in parts_3mf], [k for k, _ in parts_3mf],
-                        [spec.palette[int(k) % len(spec.palette)] for k in range(max(
-                            [k for k, _ in parts_3mf]) + 1)], spec.name, meta, thumb)
-                else:
-                    data = export.threemf_bytes(mesh, spec.name, meta, tri_color, palette, thumb)
-                files.append((out_dir / f"{spec.name}.3mf", data))
-            if png:
-                files.append((out_dir / f"{spec.name}.png", png))
+            files = _files(spec, out_dir, mesh, tri_color, palette, parts_3mf, png,
+                           rep["spec_sha256"])
             for path, data in files:
                 export.atomic_write(path, data)
                 outputs.append(path)
@@ -278,6 +256,29 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         export.atomic_write(path, report.to_json(rep))
         outputs.append(path)
     return Built(mesh, rep, tuple(outputs), png)
+
+
+def _files(spec: Spec, out_dir: Path, mesh: Mesh, tri_color: np.ndarray,
+           palette: list[tuple[int, int, int]], parts: list[tuple[int, Mesh]] | None,
+           png: bytes | None, spec_hash: str) -> list[tuple[Path, bytes]]:
+    """Every output file's path and bytes, all made before any is written."""
+    files: list[tuple[Path, bytes]] = []
+    if "stl" in spec.formats:
+        files.append((out_dir / f"{spec.name}.stl",
+                      export.stl_bytes(mesh, f"fabricate {__version__} {spec.name}")))
+    meta = {"Application": f"fabricate {__version__}", "spec_sha256": spec_hash}
+    thumb = preview.thumbnail(png) if png else None
+    if "3mf" in spec.formats:
+        if parts is not None:
+            # part colours are colour keys: the palette indexes them directly
+            data = export.threemf_parts_bytes([m for _, m in parts], [k for k, _ in parts],
+                                              spec.palette, spec.name, meta, thumb)
+        else:
+            data = export.threemf_bytes(mesh, spec.name, meta, tri_color, palette, thumb)
+        files.append((out_dir / f"{spec.name}.3mf", data))
+    if png:
+        files.append((out_dir / f"{spec.name}.png", png))
+    return files
 
 
 def fit_scale(seg: Segments, poly: Polygons, copies: int, size: float,
@@ -348,9 +349,7 @@ def _finish(exact, plan: _Plan, build_volume) -> tuple[Any, dict[str, Any]]:
     if orientation != (0, 0):
         ops.insert(0, ("rotate", (float(orientation[0]), float(orientation[1]), 0.0)))
     info = {"base": base, "orientation": orientation, "dropped": dropped,
-            "dropped_volume": dropped_volume, "plinth_area": 0.0}
-    if base == "plinth":
-        info["plinth_area"] = float(solid.slice(plan.plinth_height / 2.0).area())
+            "dropped_volume": dropped_volume}
     ops.append(("translate", finish.placement(solid, build_volume)))
     info["ops"] = ops  # to bring the parts where the model went (materials.regions)
     info["rotation"] = finish.rotation_matrix(*orientation)
