@@ -57,7 +57,7 @@ try:
         runpy.run_path(sys.argv[0], run_name="__main__")
 except SystemExit as exc:
     code = exc.code or 0
-print("PEAK_KB", re.search(r"VmHWM:\\\\s+(\\\\d+) kB", open("/proc/self/status").read()).group(1))
+print("PEAK_KB", re.search(r"VmHWM:\\s+(\\d+) kB", open("/proc/self/status").read()).group(1))
 sys.exit(code)
 """
 
