@@ -13,11 +13,10 @@ from collections import Counter
 from pathlib import Path
 from typing import Optional
 
+import numpy as np
 import typer
 
-import numpy as np
-
-from . import __version__, export, inspect, lsystem, pipeline, preview, profiles, turtle
+from . import __version__, export, lsystem, pipeline, preview, profiles, turtle, vet
 from . import report as report_mod
 from . import spec as spec_mod
 from .errors import FabricateError
@@ -163,7 +162,7 @@ def preview_cmd(
     """Render just the preview picture of a spec or of an existing mesh."""
     try:
         if source.suffix.lower() in (".stl", ".3mf"):
-            mesh = inspect.load_mesh(source)
+            mesh = vet.load_mesh(source)
             rgb = np.tile(np.array([[46, 139, 61]], dtype=np.uint8), (len(mesh.faces), 1))
             png = preview.render(mesh, rgb)
             target = out or source.with_suffix(".png")
@@ -191,7 +190,7 @@ def check_mesh(
     """
     try:
         prof = profiles.load(printer)
-        report, problems = inspect.check(inspect.load_mesh(mesh), prof)
+        report, problems = vet.check(vet.load_mesh(mesh), prof)
         if json_out is not None:
             export.atomic_write(json_out, report_mod.to_json(report))
     except FabricateError as exc:

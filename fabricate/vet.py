@@ -1,4 +1,4 @@
-"""`fabricate check`: the same checks and report for any existing STL or 3MF."""
+"""`fabricate check`: vet any existing STL or 3MF with the same checks and report."""
 
 from __future__ import annotations
 
