@@ -388,16 +388,22 @@ def _solidify_verified(seg: Segments, poly: Polygons, copies: int, tol: Toleranc
             id_to_source[p.original_id()] = len(parts) + k
         exact = union.solidify(parts + plate_parts, copies)
         exact, info = _finish(exact, plan, tol.build_volume)
-        for simplified, candidate in ((True, finish.simplify(exact, tol.chord_error)),
-                                      (False, exact)):
-            mesh = from_manifold(candidate, id_to_source, copies, info["rotation"])
-            v = checks.measure(mesh)
-            if v.ok:
-                info["exact_mesh"] = from_manifold(exact) if simplified else mesh
-                info["parts"] = parts + plate_parts
-                info["plate_owner"] = np.asarray(plate_owner, dtype=np.int64)
-                return candidate, mesh, v, attempt, simplified, info
-            last = v
+        mesh = from_manifold(exact, id_to_source, copies, info["rotation"])
+        v = checks.measure(mesh)
+        last = v
+        if v.ok:
+            info["exact_mesh"] = mesh
+            info["parts"] = parts + plate_parts
+            info["plate_owner"] = np.asarray(plate_owner, dtype=np.int64)
+            # Simplify only a clean union, and keep the result only if it is clean too
+            # (welded in float32, collapsed edges can pinch): one check per failed attempt.
+            simple = finish.simplify(exact, tol.chord_error)
+            if simple.num_tri() < exact.num_tri():
+                smesh = from_manifold(simple, id_to_source, copies, info["rotation"])
+                sv = checks.measure(smesh)
+                if sv.ok:
+                    return simple, smesh, sv, attempt, True, info
+            return exact, mesh, v, attempt, False, info
         # Near-coplanar facets of overlapping capsules leave float-precision folds
         # (and, welded in float32, pinched edges): turn the capsules involved to other
         # angles and union again.
