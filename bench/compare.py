@@ -28,6 +28,9 @@ import tempfile
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from peak import run as peak_run  # noqa: E402
+
 ROOT = Path(__file__).resolve().parent.parent
 SPEC = """name = "flower"
 [lsystem]
@@ -43,22 +46,6 @@ heading = [1, 0, 0]
 up = [0, 0, 1]
 [symmetry]
 copies = 6
-"""
-
-PEAK = """
-import re, runpy, sys
-code = 0
-try:
-    if sys.argv[1] == "-m":
-        sys.argv = sys.argv[2:]
-        runpy.run_module(sys.argv[0], run_name="__main__")
-    else:
-        sys.argv = sys.argv[1:]
-        runpy.run_path(sys.argv[0], run_name="__main__")
-except SystemExit as exc:
-    code = exc.code or 0
-print("PEAK_KB", re.search(r"VmHWM:\\s+(\\d+) kB", open("/proc/self/status").read()).group(1))
-sys.exit(code)
 """
 
 WORKER = r'''
@@ -101,15 +88,11 @@ print("RESULT", json.dumps({{"segments": len(seg), "triangles": int(tris)}}))
 '''
 
 
-def run(cmd: list[str], cap: float) -> tuple[float | None, float | None, str]:
-    t0 = time.perf_counter()
-    try:
-        r = subprocess.run(cmd, capture_output=True, text=True, timeout=cap)
-    except subprocess.TimeoutExpired:
+def run(args: list[str], cap: float) -> tuple[float | None, float | None, str]:
+    r, wall, peak = peak_run(args, timeout=cap)
+    if r is None:
         return None, None, "timeout"
-    wall = time.perf_counter() - t0
-    peak = re.search(r"PEAK_KB (\d+)", r.stdout)
-    return wall, (int(peak.group(1)) / 1024 if peak else None), r.stdout + r.stderr
+    return wall, peak, r.stdout + r.stderr
 
 
 def main() -> None:
@@ -125,7 +108,7 @@ def main() -> None:
             spec = tmp / f"flower{n}.toml"
             spec.write_text(SPEC.format(n=n))
             res: dict[str, dict] = {}
-            wall, peak, out = run([sys.executable, "-c", PEAK, "-m", "fabricate.cli",
+            wall, peak, out = run(["-m", "fabricate.cli",
                                    "build", str(spec), "-p", "prusa-mk4", "-o", str(tmp / "o")],
                                   args.cap)
             rep = tmp / "o" / "flower.report.json"
@@ -135,7 +118,7 @@ def main() -> None:
             for method in ("manifold-raw", "trimesh"):
                 w = tmp / f"w_{method}.py"
                 w.write_text(WORKER.format(root=str(ROOT), spec=str(spec), method=method))
-                wall, peak, out = run([sys.executable, "-c", PEAK, str(w)], args.cap)
+                wall, peak, out = run([str(w)], args.cap)
                 m = re.search(r"RESULT (.*)", out or "")
                 info = json.loads(m.group(1)) if m else {}
                 segments = info.get("segments", segments)
@@ -145,8 +128,13 @@ def main() -> None:
                 w = tmp / "w_scad.py"
                 w.write_text(WORKER.format(root=str(ROOT), spec=str(spec), method="openscad-scad"))
                 subprocess.run([sys.executable, str(w), str(tmp / "f.scad")], capture_output=True)
-                wall, peak, out = run([openscad, "-o", str(tmp / "f.stl"), str(tmp / "f.scad")],
-                                      args.cap)
+                t0 = time.perf_counter()
+                try:
+                    subprocess.run([openscad, "-o", str(tmp / "f.stl"), str(tmp / "f.scad")],
+                                   capture_output=True, timeout=args.cap)
+                    wall, out = time.perf_counter() - t0, ""
+                except subprocess.TimeoutExpired:
+                    wall, out = None, "timeout"
                 res["openscad"] = {"wall": wall, "peak": None, "triangles": None,
                                    "note": "timeout" if out == "timeout" else ""}
             for method, r in res.items():

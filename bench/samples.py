@@ -19,38 +19,22 @@ import shutil
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import trimesh
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from peak import run as peak_run  # noqa: E402
+
 ROOT = Path(__file__).resolve().parent.parent
-
-
-# Runs the CLI and prints its own peak memory: VmHWM belongs to the new process
-# image, while ru_maxrss is inherited from this (large) parent across exec.
-PEAK = """
-import re, runpy, sys
-sys.argv = ["fabricate"] + sys.argv[1:]
-code = 0
-try:
-    runpy.run_module("fabricate.cli", run_name="__main__")
-except SystemExit as exc:
-    code = exc.code
-print("PEAK_KB", re.search(r"VmHWM:\\s+(\\d+) kB", open("/proc/self/status").read()).group(1))
-sys.exit(code)
-"""
 
 
 def run_build(spec: Path, out: Path, printer: str) -> tuple[int, float, float, str]:
     """Returns (exit code, wall seconds, peak MB, stderr tail)."""
-    t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, "-c", PEAK, "build", str(spec), "--printer", printer,
-                        "--out", str(out)], capture_output=True, text=True)
-    wall = time.perf_counter() - t0
-    peak = re.search(r"PEAK_KB (\d+)", r.stdout)
+    r, wall, peak = peak_run(["-m", "fabricate.cli", "build", str(spec), "--printer", printer,
+                              "--out", str(out)])
     err = r.stderr.strip()
-    return (r.returncode, wall, int(peak.group(1)) / 1024.0 if peak else float("nan"),
+    return (r.returncode, wall, peak if peak is not None else float("nan"),
             err.splitlines()[-1] if err else "")
 
 

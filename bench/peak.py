@@ -1,0 +1,44 @@
+"""Run a command's Python entry point in a fresh process and report its own peak memory.
+
+VmHWM belongs to the new process image; ru_maxrss from os.wait4 is inherited from
+the (large) parent across exec and overstates it.
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+import time
+
+WRAPPER = """
+import re, runpy, sys
+code = 0
+try:
+    if sys.argv[1] == "-m":
+        sys.argv = sys.argv[2:]
+        runpy.run_module(sys.argv[0], run_name="__main__")
+    else:
+        sys.argv = sys.argv[1:]
+        runpy.run_path(sys.argv[0], run_name="__main__")
+except SystemExit as exc:
+    code = exc.code or 0
+print("PEAK_KB", re.search(r"VmHWM:\\s+(\\d+) kB", open("/proc/self/status").read()).group(1))
+sys.exit(code)
+"""
+
+
+def run(args: list[str], timeout: float | None = None):
+    """Run ``python -m MODULE ...`` (args start with "-m") or ``python SCRIPT ...``.
+
+    Returns (CompletedProcess or None on timeout, wall seconds, peak MB or None).
+    """
+    t0 = time.perf_counter()
+    try:
+        r = subprocess.run([sys.executable, "-c", WRAPPER, *args], capture_output=True,
+                           text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return None, time.perf_counter() - t0, None
+    wall = time.perf_counter() - t0
+    m = re.search(r"PEAK_KB (\d+)", r.stdout)
+    return r, wall, (int(m.group(1)) / 1024.0 if m else None)
