@@ -157,7 +157,47 @@ def main() -> None:
         ratio = f"{r['ratio']:.2f}" if r["ratio"] else "-"
         lines.append(f"| {r['n']} | {r['segments']:,} | {r['method']} | {wall} | {peak} | {tri} | {ratio} |")
     (out / "compare.md").write_text("\n".join(lines) + "\n")
+    plot(rows, out / "compare.png")
     print("\n".join(lines))
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    """Wall time against raw segment count, log-log, one line per method (Pillow only)."""
+    import math
+
+    from PIL import Image, ImageDraw
+
+    w, h, m = 720, 480, 70
+    pts = [(r["segments"], r["wall"]) for r in rows if r["wall"] and r["segments"]]
+    if not pts:
+        return
+    xs = [math.log10(x) for x, _ in pts]
+    ys = [math.log10(y) for _, y in pts]
+    x0, x1 = math.floor(min(xs)), math.ceil(max(xs))
+    y0, y1 = math.floor(min(ys)), math.ceil(max(ys))
+    X = lambda v: m + (math.log10(v) - x0) / max(x1 - x0, 1) * (w - 2 * m)  # noqa: E731
+    Y = lambda v: h - m - (math.log10(v) - y0) / max(y1 - y0, 1) * (h - 2 * m)  # noqa: E731
+    img = Image.new("RGB", (w, h), "white")
+    d = ImageDraw.Draw(img)
+    d.rectangle([m, m, w - m, h - m], outline="black")
+    for e in range(x0, x1 + 1):
+        d.text((X(10 ** e) - 10, h - m + 8), f"1e{e}", fill="black")
+    for e in range(y0, y1 + 1):
+        d.text((8, Y(10 ** e) - 6), f"{10 ** e:g} s", fill="black")
+    d.text((w // 2 - 60, h - 25), "raw segments (log)", fill="black")
+    d.text((m, 20), "wall time (log) - bench/compare.py", fill="black")
+    colours = {"fabricate": (46, 139, 61), "manifold-raw": (79, 163, 216),
+               "trimesh": (224, 112, 155), "openscad": (139, 90, 43)}
+    for k, method in enumerate(dict.fromkeys(r["method"] for r in rows)):
+        line = [(X(r["segments"]), Y(r["wall"])) for r in rows
+                if r["method"] == method and r["wall"] and r["segments"]]
+        c = colours.get(method, (0, 0, 0))
+        if len(line) > 1:
+            d.line(line, fill=c, width=3)
+        for x, y in line:
+            d.ellipse([x - 4, y - 4, x + 4, y + 4], fill=c)
+        d.text((w - m - 120, m + 10 + 16 * k), method, fill=c)
+    img.save(path)
 
 
 if __name__ == "__main__":
