@@ -21,13 +21,11 @@ class Overhang:
     supports_needed: bool
 
 
-def face_areas_normals(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
-    """(f,) areas in mm² and (f, 3) unit normals (zero for degenerate faces)."""
-    t = mesh.triangles
-    n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
-    length = np.linalg.norm(n, axis=1)
-    unit = np.divide(n, length[:, None], out=np.zeros_like(n), where=length[:, None] > 0)
-    return length / 2.0, unit
+def steep(normal_z: np.ndarray, height: np.ndarray, max_overhang: float,
+          near_bed: float) -> np.ndarray:
+    """(f,) bool: faces leaning more than ``max_overhang`` degrees from vertical, facing down,
+    centred more than ``near_bed`` mm above the bed (``height``: face centres above it)."""
+    return (normal_z < -math.sin(math.radians(max_overhang))) & (height > near_bed)
 
 
 def overhang(mesh: Mesh, max_overhang: float, near_bed: float) -> Overhang:
@@ -38,10 +36,9 @@ def overhang(mesh: Mesh, max_overhang: float, near_bed: float) -> Overhang:
     first layers, squashed onto the bed) are not counted. Supports are reported as
     needed when counted faces cover at least 0.5 % of the surface and 1 mm².
     """
-    area, n = face_areas_normals(mesh)
+    area, n = mesh.areas_normals()
     zc = mesh.triangles[:, :, 2].mean(axis=1)
-    steep = (n[:, 2] < -math.sin(math.radians(max_overhang))) & (zc > near_bed)
-    over = float(area[steep].sum())
+    over = float(area[steep(n[:, 2], zc, max_overhang, near_bed)].sum())
     total = float(area.sum())
     pct = 100.0 * over / total if total > 0 else 0.0
     return Overhang(over, pct, bool(pct >= 0.5 and over >= 1.0))
@@ -49,7 +46,7 @@ def overhang(mesh: Mesh, max_overhang: float, near_bed: float) -> Overhang:
 
 def bed_contact_area(mesh: Mesh) -> float:
     """Area in mm² of the faces lying flat on z = 0."""
-    area, n = face_areas_normals(mesh)
+    area, n = mesh.areas_normals()
     flat = np.all(mesh.triangles[:, :, 2] < ON_BED, axis=1) & (n[:, 2] < -0.999)
     return float(area[flat].sum())
 
@@ -68,7 +65,7 @@ def thin_walls(mesh: Mesh, limit: float, seed: int = 0) -> Thin:
     the material as seen from both, near its inward normal. The thickness is the
     distance along the normal.
     """
-    area, n = face_areas_normals(mesh)
+    area, n = mesh.areas_normals()
     total = float(area.sum())
     if total <= 0:
         return Thin(math.inf, 0.0)

@@ -18,7 +18,7 @@ import lib3mf
 import numpy as np
 
 from .errors import FabricateError
-from .mesh import Mesh
+from .mesh import Mesh, areas_normals
 
 
 def remove_stale_parts(folder: Path, name: str) -> None:
@@ -51,9 +51,7 @@ def atomic_write(path: Path, data: bytes) -> None:
 def stl_bytes(mesh: Mesh, header: str = "fabricate") -> bytes:
     """Binary STL of ``mesh`` in millimetres (float32 positions, unit facet normals)."""
     tri = mesh.triangles.astype(np.float32)
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]).astype(np.float64)
-    norm = np.linalg.norm(n, axis=1, keepdims=True)
-    n = np.divide(n, norm, out=np.zeros_like(n), where=norm > 0)
+    _, n = areas_normals(tri)
     rec = np.zeros(len(tri), dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
     rec["n"] = n
     rec["v"] = tri

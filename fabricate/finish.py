@@ -5,7 +5,9 @@ from __future__ import annotations
 import manifold3d as m3d
 import numpy as np
 
+from .analysis import steep
 from .errors import GeometryError
+from .mesh import areas_normals
 
 BASES = ("none", "flat", "plinth", "auto")
 ISLANDS = ("error", "drop")
@@ -76,19 +78,14 @@ def orient(solid: m3d.Manifold, max_overhang: float,
     """Of the six axis-aligned orientations, the one with the least overhanging area
     (counted as analysis.overhang counts it: faces within ``near_bed`` of the bed rest on it)."""
     mm = solid.to_mesh64()
-    v = np.asarray(mm.vert_properties)[:, :3]
-    t = v[np.asarray(mm.tri_verts).reshape(-1, 3)]
-    n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
-    area = np.linalg.norm(n, axis=1) / 2.0
-    unit = np.divide(n, 2.0 * area[:, None], out=np.zeros_like(n), where=area[:, None] > 0)
-    limit = -np.sin(np.radians(max_overhang))
+    t = np.asarray(mm.vert_properties)[:, :3][np.asarray(mm.tri_verts).reshape(-1, 3)]
+    area, unit = areas_normals(t)
+    centre = t.mean(axis=1)
     best, best_area = ORIENTATIONS[0], None
     for rx, ry in ORIENTATIONS:
         r = rotation_matrix(rx, ry)
-        nz = unit @ r.T[:, 2]
-        z = (t.mean(axis=1) @ r.T)[:, 2]
-        steep = (nz < limit) & (z > z.min() + near_bed)
-        a = float(area[steep].sum())
+        z = centre @ r.T[:, 2]
+        a = float(area[steep(unit @ r.T[:, 2], z - z.min(), max_overhang, near_bed)].sum())
         if best_area is None or a < best_area - 1e-9:
             best, best_area = (rx, ry), a
     return (solid.rotate((float(best[0]), float(best[1]), 0.0)) if best != (0, 0) else solid), best

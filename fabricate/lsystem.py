@@ -69,6 +69,15 @@ class Rule:
         return f"lsystem.rules[{self.index}] {self.text!r}"
 
     @property
+    def head(self) -> tuple:
+        """What must match for rules to be alternatives of one stochastic choice:
+        predecessor and arity, contexts, condition (``*`` is no condition)."""
+        cond = "".join(self.condition_text.split())
+        return (self.predecessor.symbol, len(self.predecessor.params),
+                tuple(p.symbol for p in self.left), tuple(p.symbol for p in self.right),
+                "" if cond == "*" else cond)
+
+    @property
     def plain(self) -> bool:
         """True for a D0L production: no parameters, context, condition or probability."""
         return (not self.predecessor.params and not self.left and not self.right
@@ -260,10 +269,7 @@ def parse_grammar(texts: Sequence[str], constants: Mapping[str, float],
     rules = tuple(parse_rule(t, i, constants) for i, t in enumerate(texts, start=1))
     groups: dict[tuple, list[Rule]] = {}
     for r in rules:
-        key = (r.predecessor.symbol, len(r.predecessor.params),
-               tuple(p.symbol for p in r.left), tuple(p.symbol for p in r.right),
-               "".join(r.condition_text.split()) if r.condition_text != "*" else "")
-        groups.setdefault(key, []).append(r)
+        groups.setdefault(r.head, []).append(r)
     for key, group in groups.items():
         if len(group) == 1 and group[0].probability is None:
             continue
@@ -324,13 +330,17 @@ def derivations(axiom: Modules, grammar: Grammar, seed: int = 0,
     """The axiom, then each derivation step after another (one random stream for all)."""
     if grammar.plain and isinstance(axiom, str):
         table = str.maketrans({r.predecessor.symbol: r.successor_text for r in grammar.rules})
+        succ = _successor_counts(grammar)
+        counts = Counter(axiom)  # kept by the growth matrix: no pass over the string
         s = axiom
         yield s
         step = 0
         while True:
             step += 1
             if max_modules is not None:
-                _guard_plain(s, grammar, 1, max_modules, step - 1, planned)
+                counts = _grow(counts, succ)
+                if sum(counts.values()) > max_modules:
+                    _guard_plain(s, grammar, 1, max_modules, step - 1, planned)  # raises
             s = s.translate(table)
             yield s
     mods: list[Module] = [(c, ()) for c in axiom] if isinstance(axiom, str) else list(axiom)
@@ -350,31 +360,33 @@ def predict_counts(axiom: str, grammar: Grammar, iterations: int) -> Counter[str
     Counts evolve linearly (the growth matrix), so the cost does not depend on
     the string's length.
     """
-    succ = {r.predecessor.symbol: Counter(r.successor_text) for r in grammar.rules}
+    succ = _successor_counts(grammar)
     counts = Counter(axiom)
     for _ in range(iterations):
-        nxt: Counter[str] = Counter()
-        for sym, n in counts.items():
-            if sym in succ:
-                for s, k in succ[sym].items():
-                    nxt[s] += n * k
-            else:
-                nxt[sym] += n
-        counts = nxt
+        counts = _grow(counts, succ)
     return counts
+
+
+def _successor_counts(grammar: Grammar) -> dict[str, Counter[str]]:
+    return {r.predecessor.symbol: Counter(r.successor_text) for r in grammar.rules}
+
+
+def _grow(counts: Counter[str], succ: dict[str, Counter[str]]) -> Counter[str]:
+    """Symbol counts one D0L step later."""
+    nxt: Counter[str] = Counter()
+    for sym, n in counts.items():
+        for s, k in (succ[sym].items() if sym in succ else ((sym, 1),)):
+            nxt[s] += n * k
+    return nxt
 
 
 def _guard_plain(axiom: str, grammar: Grammar, iterations: int, limit: int, done: int = 0,
                  planned: int | None = None) -> None:
     """Refuse, before rewriting, ``iterations`` more steps from ``axiom`` (``done`` already)."""
-    succ = {r.predecessor.symbol: Counter(r.successor_text) for r in grammar.rules}
+    succ = _successor_counts(grammar)
     counts = Counter(axiom)
     for n in range(1, iterations + 1):
-        nxt: Counter[str] = Counter()
-        for sym, k in counts.items():
-            for s, m in (succ[sym].items() if sym in succ else ((sym, 1),)):
-                nxt[s] += k * m
-        counts = nxt
+        counts = _grow(counts, succ)
         if sum(counts.values()) > limit:
             total = planned if planned is not None else done + iterations
             predicted = sum(predict_counts(axiom, grammar, total - done).values())
@@ -445,7 +457,7 @@ def _by_symbol(grammar: Grammar) -> dict[str, list[list[Rule]]]:
     for r in grammar.rules:
         groups = by_symbol.setdefault(r.predecessor.symbol, [])
         if (r.probability is not None and groups and groups[-1][0].probability is not None
-                and _same_head(groups[-1][0], r)):
+                and groups[-1][0].head == r.head):
             groups[-1].append(r)
         else:
             groups.append([r])
@@ -509,13 +521,6 @@ def _step(mods: list[Module], grammar: Grammar, by_symbol: dict[str, list[list[R
     return out
 
 
-def _same_head(a: Rule, b: Rule) -> bool:
-    return (len(a.predecessor.params) == len(b.predecessor.params)
-            and [p.symbol for p in a.left] == [p.symbol for p in b.left]
-            and [p.symbol for p in a.right] == [p.symbol for p in b.right]
-            and "".join(a.condition_text.split()) == "".join(b.condition_text.split()))
-
-
 def _choose(group: list[Rule], rng: random.Random) -> Rule:
     x = rng.random()
     acc = 0.0
@@ -538,7 +543,3 @@ def to_text(mods: Modules) -> str:
     if isinstance(mods, str):
         return mods
     return "".join(format_module(m) for m in mods)
-
-
-def length(mods: Modules) -> int:
-    return len(mods)

@@ -53,10 +53,18 @@ class Mesh:
         """Lower and upper corner of the bounding box, (3,) float64 each."""
         return self.vertices.min(axis=0), self.vertices.max(axis=0)
 
-    def volume(self) -> float:
-        """Signed volume in mm³ (positive for an outward-oriented closed mesh)."""
-        t = self.triangles
-        return float(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6.0)
+    def areas_normals(self) -> tuple[np.ndarray, np.ndarray]:
+        """(f,) face areas in mm² and (f, 3) unit normals."""
+        return areas_normals(self.triangles)
+
+
+def areas_normals(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Triangles (f, 3, 3) -> (f,) areas and (f, 3) unit normals (zero where degenerate)."""
+    t = np.asarray(tri, dtype=np.float64)
+    n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    length = np.linalg.norm(n, axis=1)
+    unit = np.divide(n, length[:, None], out=np.zeros_like(n), where=length[:, None] > 0)
+    return length / 2.0, unit
 
 
 # Positions are snapped to multiples of 2^-16 mm (15 nm): exactly representable in
@@ -82,12 +90,11 @@ def from_manifold(solid: m3d.Manifold, id_to_source: dict[int, int] | None = Non
     faces = np.asarray(mm.tri_verts, dtype=np.int64).reshape(-1, 3)
     run_index = np.asarray(mm.run_index, dtype=np.int64)
     run_ids = np.asarray(mm.run_original_id, dtype=np.int64)
-    ids = np.repeat(run_ids, np.diff(run_index) // 3)
-    if id_to_source:
-        lookup = np.vectorize(lambda i: id_to_source.get(int(i), -1), otypes=[np.int64])
-        source = lookup(ids) if len(ids) else ids
-    else:
-        source = np.full(len(faces), -1, dtype=np.int64)
+    per_run = np.diff(run_index) // 3
+    # map the (few) runs, not the triangles
+    run_source = np.array([(id_to_source or {}).get(int(i), -1) for i in run_ids],
+                          dtype=np.int64)
+    source = np.repeat(run_source, per_run)
     section = np.zeros(len(faces), dtype=np.int64)
     if copies > 1 and len(run_ids):
         rt = np.asarray(mm.run_transform, dtype=np.float64).reshape(-1, 4, 3)[:, :3, :]
@@ -95,9 +102,21 @@ def from_manifold(solid: m3d.Manifold, id_to_source: dict[int, int] | None = Non
         rot = np.einsum("ij,rkj->rki", (frame if frame is not None else np.eye(3)).T, rt)
         angle = np.degrees(np.arctan2(rot[:, 0, 1], rot[:, 0, 0])) % 360.0
         run_section = np.round(angle / (360.0 / copies)).astype(np.int64) % copies
-        section = np.repeat(run_section, np.diff(run_index) // 3)
-    uniq, inverse = np.unique(verts, axis=0, return_inverse=True)
-    faces = inverse.reshape(-1)[faces]
+        section = np.repeat(run_section, per_run)
+    return weld(verts, faces, source, section)
+
+
+def weld(verts: np.ndarray, faces: np.ndarray, source: np.ndarray | None = None,
+         section: np.ndarray | None = None) -> Mesh:
+    """Merge equal float32 positions, as STL readers do, and drop the faces that collapse.
+
+    verts : (v, 3) float32; faces : (f, 3) int; source, section : (f,) int64 or None.
+    """
+    f = len(faces)
+    source = np.full(f, -1, dtype=np.int64) if source is None else source
+    section = np.zeros(f, dtype=np.int64) if section is None else section
+    uniq, inverse = np.unique(np.asarray(verts, dtype=np.float32), axis=0, return_inverse=True)
+    faces = inverse.reshape(-1)[np.asarray(faces, dtype=np.int64)]
     keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])
     faces, source, section = faces[keep], source[keep], section[keep]
     used, faces = np.unique(faces, return_inverse=True)

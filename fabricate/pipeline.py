@@ -150,14 +150,15 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         if spec.size > 0:
             scale = fit_scale(base, poly, spec.copies, spec.size, tol.min_radius)
             base, poly = base.scaled(scale), poly.scaled(scale)
-        lo, hi = _bounds(replace(base, radius=np.maximum(base.radius, tol.min_radius)),
-                         poly, spec.copies)
-        ratio = float(np.min(np.asarray(tol.build_volume) / np.maximum(hi - lo, 1e-12)))
-        if fit and ratio < 1.0:
-            # scale down so the thickened model fits the bed with a millimetre to spare
-            target = float(np.max(hi - lo)) * ratio - 1.0
-            f = fit_scale(base, poly, spec.copies, target, tol.min_radius)
-            base, poly, scale = base.scaled(f), poly.scaled(f), scale * f
+        if fit:
+            lo, hi = _bounds(replace(base, radius=np.maximum(base.radius, tol.min_radius)),
+                             poly, spec.copies)
+            ratio = float(np.min(np.asarray(tol.build_volume) / np.maximum(hi - lo, 1e-12)))
+            if ratio < 1.0:
+                # scale down so the thickened model fits the bed with a millimetre to spare
+                target = float(np.max(hi - lo)) * ratio - 1.0
+                f = fit_scale(base, poly, spec.copies, target, tol.min_radius)
+                base, poly, scale = base.scaled(f), poly.scaled(f), scale * f
         thinnest_before = float(2.0 * base.radius.min()) if len(base) else None
         thin = base.radius < tol.min_radius
         if thin.any():

@@ -36,10 +36,7 @@ def render(mesh: Mesh, face_rgb: np.ndarray, size: tuple[int, int] = (800, 600),
     span = max(np.ptp(x) / (w * 0.9), np.ptp(y) / (h * 0.9), 1e-9)
     px = (x / span + w / 2.0) * ss
     py = (h / 2.0 - y / span) * ss
-    tri = mesh.triangles
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    norm = np.linalg.norm(n, axis=1)
-    n = np.divide(n, norm[:, None], out=np.zeros_like(n), where=norm[:, None] > 0)
+    _, n = mesh.areas_normals()
     facing = n @ view < 0
     light = -view + 0.6 * up + 0.3 * right
     light /= np.linalg.norm(light)

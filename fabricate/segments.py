@@ -52,11 +52,6 @@ class Segments:
     def __len__(self) -> int:
         return len(self.radius)
 
-    @property
-    def copies(self) -> int:
-        """Number of radial sections (1 when the figure has no symmetry)."""
-        return int(self.section.max()) + 1 if len(self) else 1
-
     def select(self, mask: np.ndarray) -> "Segments":
         """The rows where ``mask`` (n,) bool is true."""
         return Segments(self.start[mask], self.end[mask], self.radius[mask],

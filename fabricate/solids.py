@@ -70,16 +70,21 @@ def capsule_points(start: np.ndarray, end: np.ndarray, radius: float, sides: int
     # The ring's frame depends on the line only, not on the drawing direction.
     if w[np.argmax(np.abs(w) > 1e-12)] < 0:
         w, start, end = -w, end, start
-    ref = np.array([1.0, 0.0, 0.0]) if abs(w[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    u = np.cross(w, ref)
-    u /= np.linalg.norm(u)
-    v = np.cross(w, u)
+    u, v = _perpendiculars(w)
     c, s = math.cos(roll), math.sin(roll)
     u, v = c * u + s * v, c * v - s * u
     frame = np.vstack([u, v, w]) * radius
     pts = t[:, :3] @ frame
     pts += np.where(t[:, 3:] > 0.5, end, start)
     return pts
+
+
+def _perpendiculars(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit u, v with (u, v, w) right-handed and orthonormal, for the unit vector ``w``."""
+    ref = np.array([1.0, 0.0, 0.0]) if abs(w[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(w, ref)
+    u /= np.linalg.norm(u)
+    return u, np.cross(w, u)
 
 
 def capsules(seg: Segments, chord_error: float, roll: np.ndarray) -> list[m3d.Manifold]:
@@ -111,10 +116,7 @@ def plates(poly: Polygons, thickness: float) -> tuple[list[m3d.Manifold], list[i
         if norm <= 1e-12:
             continue
         w = normal / norm
-        ref = np.array([1.0, 0.0, 0.0]) if abs(w[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-        u = np.cross(w, ref)
-        u /= np.linalg.norm(u)
-        v = np.cross(w, u)
+        u, v = _perpendiculars(w)
         flat = np.column_stack([(pts - c) @ u, (pts - c) @ v])
         section = m3d.CrossSection([flat], m3d.FillRule.EvenOdd)
         if section.area() <= 1e-12:

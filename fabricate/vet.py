@@ -11,7 +11,7 @@ import trimesh
 
 from . import analysis, checks
 from .errors import FabricateError
-from .mesh import Mesh
+from .mesh import Mesh, weld
 from .profiles import Profile
 
 
@@ -35,12 +35,7 @@ def load_mesh(path: Path) -> Mesh:
         raise FabricateError(f"{path}: cannot read it as {suffix[1:].upper()} ({exc})") from None
     if len(faces) == 0:
         raise FabricateError(f"{path}: holds no triangles")
-    v32 = np.asarray(verts, dtype=np.float32)
-    uniq, inverse = np.unique(v32, axis=0, return_inverse=True)
-    f = inverse.reshape(-1)[np.asarray(faces, dtype=np.int64)]
-    keep = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])
-    f = f[keep]
-    return Mesh(uniq.astype(np.float64), f.astype(np.int64), np.full(len(f), -1, np.int64))
+    return weld(verts, faces)
 
 
 def _read_3mf(path: Path) -> tuple[np.ndarray, np.ndarray]:

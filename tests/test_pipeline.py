@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+import trimesh
 
 from fabricate import pipeline, profiles, spec
 from fabricate.errors import SpecError
@@ -33,9 +34,9 @@ def test_print_size_gives_exactly_that_largest_dimension(tmp_path):
     # (a flat base would take up to one layer off the height, a plinth add its disc)
     s = spec.loads(MINIMAL + "[turtle]\nstep = 3\nradius = 0.5\n[print]\nsize = 57.5\n"
                    'base = "none"\n')
-    b = pipeline.build(s, MK4, None)
-    lo, hi = b.mesh.bounds()
-    assert float(np.max(hi - lo)) == pytest.approx(57.5, abs=MK4.tolerance)
+    b = pipeline.build(spec.loads('name = "sized"\n' + s.source), MK4, tmp_path)
+    stl = trimesh.load(tmp_path / "sized.stl")  # measured on the file, by another reader
+    assert float(np.max(stl.extents)) == pytest.approx(57.5, abs=MK4.tolerance)
     assert b.report["scale"] > 1
 
 

@@ -18,7 +18,7 @@ def test_symmetric_union_is_one_exactly_symmetric_body():
     assert star.volume() < 4 * parts[0].volume()
 
 
-def test_invalid_capsule_is_a_geometry_error():
+def test_empty_union_is_a_geometry_error():
     import manifold3d as m3d
     with pytest.raises(GeometryError, match="the union is empty"):
         union.solidify([m3d.Manifold()])
