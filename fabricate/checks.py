@@ -72,8 +72,7 @@ def measure(mesh: Mesh) -> Verification:
         at_verts = np.flatnonzero(np.isin(mesh.faces, verts).any(axis=1))
         bad = np.union1d(np.union1d(crossing, faces), at_verts)
     closed = topo["boundary_edges"] == 0 and topo["non_two_manifold_edges"] == 0
-    # pymeshlab reports a volume only for closed meshes.
-    volume = float(ms.get_geometric_measures()["mesh_volume"]) if closed else float("nan")
+    volume = enclosed_volume(mesh) if closed else float("nan")
     return Verification(
         triangles=len(mesh.faces),
         boundary_edges=int(topo["boundary_edges"]),
@@ -85,6 +84,17 @@ def measure(mesh: Mesh) -> Verification:
         genus=int(topo["genus"]) if closed else -1,
         bad_faces=tuple(int(i) for i in bad),
     )
+
+
+def enclosed_volume(mesh: Mesh) -> float:
+    """Signed volume (mm³) a closed mesh encloses: positive when its faces point outwards.
+
+    The divergence theorem over the faces, as pymeshlab's geometric measures compute
+    it; those also compute inertia, centroid and areas, 2 s of the 6 s check on a
+    900k-triangle union, and only the volume is used.
+    """
+    t = mesh.triangles
+    return float(np.einsum("ij,ij->", t[:, 0], np.cross(t[:, 1], t[:, 2])) / 6.0)
 
 
 def verify(mesh: Mesh) -> Verification:

@@ -122,3 +122,39 @@ def weld(verts: np.ndarray, faces: np.ndarray, source: np.ndarray | None = None,
     used, faces = np.unique(faces, return_inverse=True)
     return Mesh(uniq[used].astype(np.float64), faces.reshape(-1, 3).astype(np.int64), source,
                 section)
+
+
+def collapse_near(mesh: Mesh, faces: np.ndarray, radius: float) -> Mesh:
+    """Merge the vertices closer than ``radius`` around ``faces``, and drop what collapses.
+
+    Rounding a union's vertices to float32 can fold the tiny triangles where
+    several capsule surfaces meet in one spot (a few per million triangles,
+    microns across). Merging each such cluster into one of its vertices (every
+    vertex is a grid point, so the result stays exact in float32) removes the
+    fold and moves the surface by less than ``radius``. Only the vertices of
+    ``faces`` and of the faces around them are merged; the caller verifies the result.
+
+    faces : (k,) int64 indices of the faces to mend.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    f = mesh.faces
+    nv = len(mesh.vertices)
+    around = np.isin(f, np.unique(f[np.asarray(faces, dtype=np.int64)])).any(axis=1)
+    region = np.unique(f[around])
+    pairs = cKDTree(mesh.vertices[region]).query_pairs(radius, output_type="ndarray")
+    if not len(pairs):
+        return mesh
+    a, b = region[pairs[:, 0]], region[pairs[:, 1]]
+    _, label = connected_components(coo_matrix((np.ones(len(a)), (a, b)), shape=(nv, nv)),
+                                    directed=False)
+    keep_vertex = np.full(label.max() + 1, nv)
+    np.minimum.at(keep_vertex, label, np.arange(nv))
+    merged = keep_vertex[label][f]
+    ok = (merged[:, 0] != merged[:, 1]) & (merged[:, 1] != merged[:, 2]) & \
+        (merged[:, 2] != merged[:, 0])
+    used, inverse = np.unique(merged[ok], return_inverse=True)
+    return Mesh(mesh.vertices[used], inverse.reshape(-1, 3).astype(np.int64), mesh.source[ok],
+                mesh.section[ok])

@@ -19,18 +19,28 @@ import numpy as np
 from . import (__version__, analysis, checks, colors, export, finish, lsystem, materials,
                preview, reduce, report, solids, turtle, union)
 from .errors import FabricateError, GeometryError, SpecError
-from .mesh import Mesh, from_manifold
+from .mesh import Mesh, collapse_near, from_manifold
 from .profiles import Profile, Tolerances
 from .segments import Polygons, Segments, radial_copies, radial_polygons
 from .spec import MAX_ITERATIONS, Spec
 
 # A build that would rewrite into more modules than this is refused before it starts.
 MAX_MODULES = 20_000_000
-# ... and one that would draw more segments than this, before any solid is built.
-MAX_SEGMENTS = 250_000
+# ... and one that would draw more segments than this, before any solid is built
+# (memory for the segment arrays and the reduction's candidate pairs) ...
+MAX_SEGMENTS = 2_000_000
+# ... and one left with more capsules than this once reduced (the union's cost).
+MAX_CAPSULES = 60_000
 # Re-rolling the capsules whose faces came out self-intersecting (see solids.py).
 MAX_ATTEMPTS = 4
 ROLL_SEED = 20261215
+# Folds left by rounding are mended by merging vertices closer than this share of
+# the tolerance (mesh.collapse_near): 1 µm at 0.05 mm, then 4 µm.
+MEND_RADIUS = 0.02
+MEND_ROUNDS = 2
+# Sections are simplified to this share of the tolerance, and kept only if pymeshlab
+# measures them within the whole tolerance of the exact section.
+SIMPLIFY_SHARE = 0.5
 # Polygons print as plates this many minimum features thick: a leaf tilted against
 # the layers then still gets two perimeters.
 PLATE_FEATURES = 2.0
@@ -163,7 +173,12 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         thin = base.radius < tol.min_radius
         if thin.any():
             base = replace(base, radius=np.maximum(base.radius, tol.min_radius))
-        reduced = reduce.drop_buried(reduce.merge_collinear(base), tol.chord_error)
+        plan_r = reduce.reduce(base, tol.chord_error)
+        reduced = plan_r.segments
+    if len(reduced) * spec.copies > MAX_CAPSULES:
+        raise SpecError(f"lsystem.iterations: the figure keeps {len(reduced) * spec.copies:,} "
+                        f"capsules after reduction, more than the limit of {MAX_CAPSULES:,}; "
+                        "use fewer iterations, or raise the profile's tolerance")
     lo, hi = _bounds(reduced, poly, spec.copies)
     finish.check_fits(hi - lo, tol.build_volume, profile.name)
 
@@ -173,13 +188,14 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
                  plinth_height=max(2.0, 10 * profile.layer_height), overlap=profile.min_feature)
     with stage("union"):
         solid, mesh, verification, attempts, simplified, info = _solidify_verified(
-            reduced, poly, spec.copies, tol, PLATE_FEATURES * 2.0 * tol.min_radius, plan)
+            reduced, plan_r.sides, poly, spec.copies, tol, PLATE_FEATURES * 2.0 * tol.min_radius,
+            plan, simplify=not multi_material)
     size = mesh.bounds()[1] - mesh.bounds()[0]
     finish.check_fits(size, tol.build_volume, profile.name)
     with stage("analysis"):
         over = analysis.overhang(mesh, profile.max_overhang, profile.nozzle_diameter)
         contact = analysis.bed_contact_area(mesh)
-        deviation = _deviation(info["exact_mesh"], mesh) if simplified else 0.0
+        deviation = info["deviation"]
     with stage("color"):
         keys = colors.part_keys(reduced, poly, spec.color_by, info["plate_owner"])
         tri_color, color_keys, _ = colors.compact(colors.triangle_keys(mesh, keys, spec.color_by))
@@ -211,6 +227,9 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         "polygons": len(poly) * spec.copies,
         "scale": scale,
         "capsules": len(reduced) * spec.copies,
+        "reduction": {"merged": plan_r.merged * spec.copies, "buried": plan_r.buried * spec.copies,
+                      "absorbed": plan_r.absorbed * spec.copies,
+                      "facet_share": plan_r.facet_share},
         "thickened": int(thin.sum()) * spec.copies,
         "triangles": verification.triangles,
         "volume_mm3": verification.volume_mm3,
@@ -238,6 +257,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         "self_intersecting_faces": verification.self_intersecting_faces,
         "simplified": simplified,
         "union_attempts": attempts,
+        "folds_mended": info["mended_faces"],
         "spec_sha256": hashlib.sha256(spec.source.encode("utf-8")).hexdigest(),
         "seconds": {},
     }
@@ -371,43 +391,57 @@ def _deviation(exact: Mesh, simplified: Mesh) -> float:
     return float(res["max"])
 
 
-def _solidify_verified(seg: Segments, poly: Polygons, copies: int, tol: Tolerances,
-                       thickness: float, plan: _Plan):
-    """Union, finish (islands, orientation, base), simplify, place and verify; re-roll
-    capsules that produced bad faces.
+def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies: int,
+                       tol: Tolerances, thickness: float, plan: _Plan, simplify: bool = True):
+    """Union, simplify, finish (islands, orientation, base), place and verify; mend
+    folds left by rounding, re-roll capsules that produced other bad faces.
 
-    Returns (manifold, mesh, verification, attempts, simplified, info).
+    The section is simplified before it is rotated into place (one sixth of the
+    work with six copies); the last attempt is not simplified. Returns (manifold,
+    mesh, verification, attempts, simplified, info); ``info["deviation"]`` is the
+    Hausdorff distance (mm) of the simplified section from the exact one.
     """
     rng = np.random.default_rng(ROLL_SEED)
     roll = rng.uniform(0.0, 2.0 * np.pi, len(seg))
     plate_parts, plate_owner = solids.plates(poly, thickness)
     last: checks.Verification | None = None
     for attempt in range(1, MAX_ATTEMPTS + 1):
-        parts = solids.capsules(seg, tol.chord_error, roll)
+        parts = solids.capsules(seg, tol.chord_error, roll, sides)
         id_to_source = {p.original_id(): i for i, p in enumerate(parts)}
         for k, p in enumerate(plate_parts):
             id_to_source[p.original_id()] = len(parts) + k
-        exact = union.solidify(parts + plate_parts, copies)
-        exact, info = _finish(exact, plan, tol.build_volume)
-        mesh = from_manifold(exact, id_to_source, copies, info["rotation"])
+        exact = union.section(parts + plate_parts)
+        one, deviation = exact, 0.0
+        if simplify and attempt < MAX_ATTEMPTS:
+            # manifold3d's simplify(t) was measured to move surfaces up to 1.25 t
+            simple = finish.simplify(exact, SIMPLIFY_SHARE * tol.chord_error)
+            if simple.num_tri() < exact.num_tri():
+                deviation = _deviation(from_manifold(exact), from_manifold(simple))
+                if deviation <= tol.chord_error:
+                    one = simple
+        solid, info = _finish(union.around(one, copies), plan, tol.build_volume)
+        mesh = from_manifold(solid, id_to_source, copies, info["rotation"])
         v = checks.measure(mesh)
+        info["mended_faces"] = 0
+        for k in range(MEND_ROUNDS):
+            if not (v.self_intersecting_faces and v.watertight and not v.non_manifold_vertices):
+                break
+            # folds from rounding to float32: mend them in place (far cheaper than a union)
+            mended = collapse_near(mesh, np.asarray(v.bad_faces),
+                                   MEND_RADIUS * 4.0 ** k * tol.chord_error)
+            mv = checks.measure(mended)
+            if not (mv.watertight and mv.self_intersecting_faces < v.self_intersecting_faces):
+                break
+            info["mended_faces"] += v.self_intersecting_faces - mv.self_intersecting_faces
+            mesh, v = mended, mv
         last = v
         if v.ok:
-            info["exact_mesh"] = mesh
             info["parts"] = parts + plate_parts
             info["plate_owner"] = np.asarray(plate_owner, dtype=np.int64)
-            # Simplify only a clean union, and keep the result only if it is clean too
-            # (welded in float32, collapsed edges can pinch): one check per failed attempt.
-            simple = finish.simplify(exact, tol.chord_error)
-            if simple.num_tri() < exact.num_tri():
-                smesh = from_manifold(simple, id_to_source, copies, info["rotation"])
-                sv = checks.measure(smesh)
-                if sv.ok:
-                    return simple, smesh, sv, attempt, True, info
-            return exact, mesh, v, attempt, False, info
+            info["deviation"] = deviation if one is not exact else 0.0
+            return solid, mesh, v, attempt, one is not exact, info
         # Near-coplanar facets of overlapping capsules leave float-precision folds
-        # (and, welded in float32, pinched edges): turn the capsules involved to other
-        # angles and union again.
+        # and pinched edges: turn the capsules involved to other angles and union again.
         involved = np.unique(mesh.source[list(v.bad_faces)])
         involved = involved[(involved >= 0) & (involved < len(seg))]
         if v.boundary_edges or not len(involved):

@@ -1,4 +1,4 @@
-"""Reduce the segments before solids are built, without changing the union.
+"""Reduce the segments before solids are built: fewer capsules, the same solid.
 
 ``merge_collinear`` replaces every set of overlapping or touching segments of
 equal radius on one straight line by one segment over their union: the
@@ -8,14 +8,25 @@ segment). That joins straight chains (F F F), removes exact duplicates
 (``F[F]`` drawn twice over) and segments hidden inside longer collinear ones.
 Fewer capsules, and no coincident ones, which is where unions of many
 capsules produce slivers.
+
+``reduce`` then removes every capsule that another kept capsule contains:
+*buried* ones lie inside it exactly (the union does not change at all), and,
+unless ``exact``, *absorbed* ones lie inside it once shrunk by the tolerance
+(the union stays between the round capsules shrunk by the tolerance and the
+round capsules, the promise the polygonal capsules themselves make). Deep
+iterations draw detail far below the tolerance, and absorbing it is what makes
+the cost follow the printable detail rather than the string length.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from .segments import Segments
+from .solids import facet_depth, sides_for, triangle_count
 
 # Directions closer than this (radians) and lines closer than this (mm) are the same line.
 _ANGLE_EPS = 1e-9
@@ -52,91 +63,193 @@ def merge_collinear(seg: Segments) -> Segments:
     lo_p = np.where((ta <= tb)[:, None], seg.start, seg.end)
     hi_p = np.where((ta <= tb)[:, None], seg.end, seg.start)
 
-    rows_start, rows_end, rows_src, depth = [], [], [], []
     idx = np.flatnonzero(ok)
     order = np.lexsort((lo_t[idx], *keys[idx].T[::-1]))
-    idx = idx[order]
-    i = 0
-    while i < len(idx):
-        j = i
-        k0 = keys[idx[i]]
-        while j + 1 < len(idx) and np.array_equal(keys[idx[j + 1]], k0):
-            j += 1
-        group = idx[i:j + 1]  # one line and radius, sorted by where each segment starts
-        cur_first, cur_last, cur_hi, cur_depth = group[0], group[0], hi_t[group[0]], seg.depth[group[0]]
-        for g in group[1:]:
-            if lo_t[g] <= cur_hi + _OFFSET_EPS:
-                if hi_t[g] > cur_hi:
-                    cur_hi, cur_last = hi_t[g], g
-                cur_depth = min(cur_depth, seg.depth[g])
-            else:
-                rows_start.append(lo_p[cur_first])
-                rows_end.append(hi_p[cur_last])
-                rows_src.append(cur_first)
-                depth.append(cur_depth)
-                cur_first, cur_last, cur_hi, cur_depth = g, g, hi_t[g], seg.depth[g]
-        rows_start.append(lo_p[cur_first])
-        rows_end.append(hi_p[cur_last])
-        rows_src.append(cur_first)
-        depth.append(cur_depth)
-        i = j + 1
+    idx = idx[order]  # grouped by line and radius, each group by where segments start
+    m = len(idx)
+    k = keys[idx]
+    new_group = np.ones(m, dtype=bool)
+    new_group[1:] = np.any(k[1:] != k[:-1], axis=1)
+    group = np.cumsum(new_group) - 1
+    # running maximum of the interval ends within each group, exactly: on ranks,
+    # offset by group so one accumulate never carries across groups
+    hi_sorted = np.sort(hi_t[idx])
+    hi_rank = np.searchsorted(hi_sorted, hi_t[idx])
+    run_max = hi_sorted[np.maximum.accumulate(group * m + hi_rank) - group * m]
+    new_run = new_group.copy()
+    new_run[1:] |= lo_t[idx[1:]] > run_max[:-1] + _OFFSET_EPS
+    run = np.cumsum(new_run) - 1
+    firsts = idx[new_run]
+    # each run ends at its first segment reaching the run's largest end
+    last_pos = np.lexsort((np.arange(m), -hi_t[idx], run))
+    lasts = idx[last_pos[np.concatenate([[True], run[last_pos][1:] != run[last_pos][:-1]])]] \
+        if m else idx
+    depth = np.minimum.reduceat(seg.depth[idx], np.flatnonzero(new_run)) if m else \
+        np.zeros(0, np.int64)
     points = np.flatnonzero(~ok)
-    src = np.array(rows_src + list(points), dtype=np.int64)
-    start = np.vstack(rows_start + [seg.start[points]]) if rows_start else seg.start[points]
-    end = np.vstack(rows_end + [seg.end[points]]) if rows_end else seg.end[points]
+    src = np.concatenate([firsts, points])
+    start = np.vstack([lo_p[firsts], seg.start[points]])
+    end = np.vstack([hi_p[lasts], seg.end[points]])
     # keep drawing order (stable output for a given input)
     order = np.argsort(src, kind="stable")
     return Segments(np.ascontiguousarray(start[order]), np.ascontiguousarray(end[order]),
                     seg.radius[src][order],
-                    np.concatenate([np.array(depth, dtype=np.int64),
-                                    seg.depth[points]])[order],
+                    np.concatenate([depth, seg.depth[points]]).astype(np.int64)[order],
                     seg.section[src][order], seg.color[src][order])
 
 
-def drop_buried(seg: Segments, chord_error: float) -> Segments:
-    """Drop every segment whose capsule lies inside one other capsule.
+# Shares of the tolerance the facets may use; the rest is left for absorbing. Finer
+# facets cost triangles on every kept capsule, so the share that unions the fewest
+# triangles in all is chosen per build.
+FACET_SHARES = (1.0, 0.8, 0.6, 0.45)
 
-    Capsule i (a, b, r) is inside capsule j when both of i's end points are within
-    ``r_j - chord_error - r_i`` of j's axis: distance to a segment is convex along
-    a segment, so then every point of i's axis is, and the round capsule of i lies
-    in the round capsule of radius r_j - chord_error, which the polygonal capsule j
-    contains (solids.sides_for keeps every facet within ``chord_error``). The
-    polygonal capsule i lies inside its round one, so the union does not change.
-    Containment needs r_i < r_j, so no two segments drop each other.
-    Candidate pairs come from a KD-tree over points spaced along the axes.
+
+@dataclass(frozen=True)
+class Reduced:
+    """The capsules to build and union, and what the reduction did.
+
+    Attributes
+    ----------
+    segments : Segments (m,)
+        The kept segments, in drawing order.
+    sides : (m,) int64
+        Sides around the axis of each kept capsule.
+    merged, buried, absorbed : int
+        Segments joined into collinear neighbours; capsules inside a kept capsule
+        exactly; capsules inside one only once shrunk by the tolerance.
+    facet_share : float
+        Share of the tolerance the facets use (the rest was available for absorbing).
+    """
+
+    segments: Segments
+    sides: np.ndarray
+    merged: int
+    buried: int
+    absorbed: int
+    facet_share: float
+
+
+def reduce(seg: Segments, tolerance: float, exact: bool = False) -> Reduced:
+    """Merge collinear runs, then remove the capsules kept capsules contain.
+
+    Capsule i (a, b, r_i) lies in the polygonal capsule j when both of i's end
+    points are within ``r_j - depth_j - r_i`` of j's axis, where depth_j is how
+    deep j's facets cut into its round capsule: distance to a segment is convex
+    along a segment, so every point of i's axis is that close, and the round
+    capsule i lies in the round capsule of radius r_j - depth_j, which the
+    polygon j contains. The polygon i lies in the round i, so the union does not
+    change: i is *buried*. With ``tolerance`` more on the right (the round capsule
+    i shrunk by the tolerance lies in the polygon j) it is *absorbed*, unless
+    ``exact``. A capsule is only removed into a fatter, or equally fat and longer,
+    capsule that is itself kept, so no two remove each other.
+    """
+    merged = merge_collinear(seg)
+    n = len(merged)
+    r = merged.radius
+    shares = (1.0,) if exact else FACET_SHARES
+    i, j, gap = _containers(merged, 0.0 if exact else tolerance)
+    rank = _rank(merged)
+    best: tuple | None = None
+    for share in shares:
+        sides = sides_for(r, share * tolerance)
+        need = gap + facet_depth(r, sides)[j]
+        removed, exact_into = _remove(n, i, j, need, rank, 0.0 if exact else tolerance)
+        cost = int(triangle_count(sides)[~removed].sum())
+        if best is None or cost < best[0]:
+            best = (cost, share, sides, removed, exact_into)
+    _, share, sides, removed, exact_into = best
+    keep = ~removed
+    return Reduced(merged.select(keep) if removed.any() else merged, sides[keep],
+                   merged=len(seg) - n, buried=int(exact_into.sum()),
+                   absorbed=int(removed.sum() - exact_into.sum()), facet_share=share)
+
+
+def _rank(seg: Segments) -> np.ndarray:
+    """(n,) int64 position of each segment when ordered fattest, then longest, first."""
+    length = np.linalg.norm(seg.end - seg.start, axis=1)
+    order = np.lexsort((np.arange(len(seg)), -length, -seg.radius))
+    rank = np.empty(len(seg), dtype=np.int64)
+    rank[order] = np.arange(len(seg))
+    return rank
+
+
+def _containers(seg: Segments, slack: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pairs (i, j) where capsule j may hold capsule i, and their gap.
+
+    gap = (largest distance from i's end points to j's axis) + r_i - r_j, so i is
+    inside the round capsule j shrunk by s exactly when gap <= -s. Only pairs with
+    gap <= slack and j ranked before i are returned. Candidates come from a
+    KD-tree over points spaced along every axis, queried at every end point.
+
+    Returns (p,) int64 i, (p,) int64 j, (p,) float64 gap.
     """
     n = len(seg)
+    empty = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
     if n < 2:
-        return seg
+        return empty
     r = seg.radius
     d = seg.end - seg.start
     length = np.linalg.norm(d, axis=1)
-    # Points every (smallest radius) along each axis: a buried segment's end points lie
-    # within r_j of j's axis, so within r_j + spacing of one of j's points.
     spacing = max(float(r.min()), 1e-6)
     counts = np.minimum(np.ceil(length / spacing).astype(np.int64) + 1, 100_000)
     owner = np.repeat(np.arange(n), counts)
-    frac = np.concatenate([np.linspace(0.0, 1.0, c) for c in counts])
-    pts = seg.start[owner] + d[owner] * frac[:, None]
-    tree = cKDTree(pts)
-    reach = float(r.max()) + spacing
-    dropped = np.zeros(n, dtype=bool)
-    order = np.argsort(r)  # thinnest first; only fatter segments can hold them
+    first = np.cumsum(counts) - counts
+    frac = (np.arange(len(owner)) - first[owner]) / np.maximum(counts[owner] - 1, 1)
+    points = cKDTree(seg.start[owner] + d[owner] * frac[:, None])
+    # An end point of i within r_j - r_i + slack of j's axis is within that plus half a
+    # spacing of one of j's points: one query per radius class of the end points.
     ends = np.concatenate([seg.start, seg.end])
-    near = tree.query_ball_point(ends, reach)
-    for i in order:
-        limit_i = r[i] + chord_error
-        cand = np.unique(owner[np.concatenate([near[i], near[i + n]]).astype(np.int64)])
-        cand = cand[r[cand] > limit_i]
-        if not len(cand):
-            continue
-        a, dj = seg.start[cand], d[cand]
-        dd = np.maximum(np.einsum("ij,ij->i", dj, dj), 1e-300)
-        ok = np.ones(len(cand), dtype=bool)
-        for p in (seg.start[i], seg.end[i]):
-            t = np.clip(np.einsum("ij,ij->i", p - a, dj) / dd, 0.0, 1.0)
-            dist = np.linalg.norm(p - (a + t[:, None] * dj), axis=1)
-            ok &= dist + limit_i <= r[cand]
-        if ok.any():
-            dropped[i] = True
-    return seg.select(~dropped) if dropped.any() else seg
+    end_r = np.concatenate([r, r])
+    keys = []
+    for radius in np.unique(_classes(end_r)):
+        sel = np.flatnonzero(_classes(end_r) == radius)
+        reach = max(float(r.max()) - float(radius) + slack, 0.0) + spacing / 2.0
+        near = cKDTree(ends[sel]).sparse_distance_matrix(points, reach, output_type="ndarray")
+        keys.append((sel[near["i"]] % n) * n + owner[near["j"]])
+    pair = np.sort(np.concatenate(keys))  # sorting beats np.unique's hashing here (6 M keys: 0.4 s vs 2.7 s)
+    pair = pair[np.concatenate([[True], pair[1:] != pair[:-1]])]
+    i, j = pair // n, pair % n
+    rank = _rank(seg)
+    ok = (i != j) & (rank[j] < rank[i])
+    i, j = i[ok], j[ok]
+    a, dj = seg.start[j], d[j]
+    dd = np.maximum(np.einsum("ij,ij->i", dj, dj), 1e-300)
+    far = np.zeros(len(i))
+    for p in (seg.start[i], seg.end[i]):
+        t = np.clip(np.einsum("ij,ij->i", p - a, dj) / dd, 0.0, 1.0)
+        far = np.maximum(far, np.linalg.norm(p - (a + t[:, None] * dj), axis=1))
+    gap = far + r[i] - r[j]
+    ok = gap <= slack
+    return i[ok], j[ok], gap[ok]
+
+
+def _classes(radius: np.ndarray) -> np.ndarray:
+    """Radius classes for the candidate queries: radii rounded down to 1/16 of a
+    power of two, so a class's reach (from its smallest radius) is barely wider
+    than each member's and there are few classes even when radii vary smoothly."""
+    e = np.floor(np.log2(np.maximum(radius, 1e-12)))
+    step = 2.0 ** (e - 4)
+    return np.floor(radius / step) * step
+
+
+def _remove(n: int, i: np.ndarray, j: np.ndarray, need: np.ndarray, rank: np.ndarray,
+            limit: float) -> tuple[np.ndarray, np.ndarray]:
+    """Which capsules go: i goes when some kept j has need <= limit.
+
+    Containers rank before the capsules they hold, so deciding in rank order
+    never removes a capsule another was removed into. Returns (n,) bool removed
+    and (n,) bool removed into a container with need <= 0 (exactly).
+    """
+    removed = np.zeros(n, dtype=bool)
+    exact = np.zeros(n, dtype=bool)
+    ok = need <= limit
+    i, j, need = i[ok], j[ok], need[ok]
+    order = np.argsort(rank[i], kind="stable")
+    i, j, need = i[order], j[order], need[order]
+    bounds = np.flatnonzero(np.diff(i)) + 1
+    for lo, hi in zip(np.concatenate([[0], bounds]), np.concatenate([bounds, [len(i)]])):
+        held = ~removed[j[lo:hi]]
+        if held.any():
+            removed[i[lo]] = True
+            exact[i[lo]] = bool((need[lo:hi][held] <= 0.0).any())
+    return removed, exact

@@ -37,6 +37,20 @@ def sides_for(radius: np.ndarray, chord_error: float) -> np.ndarray:
     return np.clip(np.nan_to_num(n, posinf=MAX_SIDES), MIN_SIDES, MAX_SIDES).astype(np.int64)
 
 
+def facet_depth(radius: np.ndarray, sides: np.ndarray) -> np.ndarray:
+    """How deep (mm) the facets of capsules with ``sides`` sides cut into the round capsule.
+
+    radius : (n,) float64, sides : (n,) int64 -> (n,) float64, ``r sin²(π/n)``.
+    """
+    return np.asarray(radius, dtype=np.float64) * np.sin(np.pi / np.asarray(sides)) ** 2
+
+
+def triangle_count(sides: np.ndarray) -> np.ndarray:
+    """(n,) int64 triangles of a capsule with ``sides`` sides (its hull has 2v - 4)."""
+    s = np.asarray(sides, dtype=np.int64)
+    return 2 * (2 * -(-s // 4) * s + 2) - 4
+
+
 def _template(sides: int) -> np.ndarray:
     """(k, 3) unit hemisphere-pair directions in a local frame (u, v, w), w the axis.
 
@@ -87,12 +101,15 @@ def _perpendiculars(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return u, np.cross(w, u)
 
 
-def capsules(seg: Segments, chord_error: float, roll: np.ndarray) -> list[m3d.Manifold]:
+def capsules(seg: Segments, chord_error: float, roll: np.ndarray,
+             sides: np.ndarray | None = None) -> list[m3d.Manifold]:
     """One manifold per segment, in order; each is an original (its own ID).
 
     roll : (n,) float64 angle of each capsule's ring about its axis, radians.
+    sides : (n,) int64 sides of each capsule; by default from ``chord_error``.
     """
-    sides = sides_for(seg.radius, chord_error)
+    if sides is None:
+        sides = sides_for(seg.radius, chord_error)
     return [m3d.Manifold.hull_points(capsule_points(a, b, float(r), int(k), float(q)))
             for a, b, r, k, q in zip(seg.start, seg.end, seg.radius, sides, roll)]
 

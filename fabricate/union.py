@@ -23,19 +23,28 @@ def solidify(parts: Sequence[m3d.Manifold], copies: int = 1) -> m3d.Manifold:
     GeometryError
         manifold3d reports a status other than NoError, or the union is empty.
     """
+    return around(section(parts), copies)
+
+
+def section(parts: Sequence[m3d.Manifold]) -> m3d.Manifold:
+    """One batched union of the parts of one section (see :func:`solidify`)."""
     for i, p in enumerate(parts):
         if p.status() != m3d.Error.NoError:
             raise GeometryError(f"capsule {i} is invalid: manifold3d status {p.status().name}")
-    section = m3d.Manifold.batch_boolean(list(parts), m3d.OpType.Add)
+    return m3d.Manifold.batch_boolean(list(parts), m3d.OpType.Add)
+
+
+def around(one: m3d.Manifold, copies: int) -> m3d.Manifold:
+    """Union ``one`` section with its rotations about +z (see :func:`solidify`)."""
+    whole = one
     if copies > 1:
-        section = m3d.Manifold.batch_boolean(
-            [section.rotate((0.0, 0.0, 360.0 * k / copies)) for k in range(copies)],
-            m3d.OpType.Add)
-    if section.status() != m3d.Error.NoError:
-        raise GeometryError(f"the union failed: manifold3d status {section.status().name}")
-    if section.is_empty():
+        whole = m3d.Manifold.batch_boolean(
+            [one.rotate((0.0, 0.0, 360.0 * k / copies)) for k in range(copies)], m3d.OpType.Add)
+    if whole.status() != m3d.Error.NoError:
+        raise GeometryError(f"the union failed: manifold3d status {whole.status().name}")
+    if whole.is_empty():
         raise GeometryError("the union is empty: the figure draws nothing solid")
-    return drop_slivers(section)
+    return drop_slivers(whole)
 
 
 # Components this small relative to the whole are numerical residue, not material.

@@ -38,3 +38,12 @@ def test_intersecting_bodies_are_self_intersecting():
     b.apply_translation((1, 1, 1))
     v = checks.measure(mesh_of(trimesh.util.concatenate([a, b])))
     assert v.self_intersecting_faces > 0 and not v.ok
+
+
+def test_enclosed_volume_matches_trimesh_and_sign():
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=7.0)
+    ball.apply_translation((40.0, -3.0, 11.0))  # away from the origin: no cancellation help
+    assert abs(checks.enclosed_volume(mesh_of(ball)) - ball.volume) < 1e-9 * ball.volume
+    ball.invert()
+    v = checks.measure(mesh_of(ball))
+    assert v.volume_mm3 < 0 and not v.ok

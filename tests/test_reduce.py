@@ -1,5 +1,7 @@
-import manifold3d as m3d
+from dataclasses import replace
+
 import numpy as np
+import pytest
 
 from fabricate import reduce, solids, union
 from fabricate.segments import Segments
@@ -69,13 +71,92 @@ def test_buried_capsules_are_dropped_and_the_union_is_unchanged():
     ends = [[10, 0, 0], [3, 0.5, 0], [4, -0.5, 0.2], [5, 3, 0]]
     s = Segments(np.asarray(starts, float), np.asarray(ends, float),
                  np.array([2.0, 0.5, 0.6, 0.5]), np.zeros(4, np.int64), np.zeros(4, np.int64))
-    d = reduce.drop_buried(s, 0.02)
-    assert len(d) == 2  # the two twigs inside the trunk are gone
-    assert d.end.tolist() == [[10, 0, 0], [5, 3, 0]]
-    vol = [union.solidify(solids.capsules(x, 0.02, np.zeros(len(x)))).volume() for x in (s, d)]
-    assert abs(vol[0] - vol[1]) <= 1e-9 * vol[0]
+    r = reduce.reduce(s, 0.02, exact=True)
+    assert (len(r.segments), r.buried, r.absorbed, r.merged) == (2, 2, 0, 0)
+    assert r.segments.end.tolist() == [[10, 0, 0], [5, 3, 0]]
+    full = union.solidify(solids.capsules(s, 0.02, np.zeros(4))).volume()
+    kept = union.solidify(solids.capsules(r.segments, 0.02, np.zeros(2), r.sides)).volume()
+    assert abs(full - kept) <= 1e-9 * full
 
 
 def test_equal_capsules_never_drop_each_other():
     s = seg_of([[0, 0, 0], [0, 0, 0]], [[1, 0, 0], [0, 1, 0]], radius=1.0)
-    assert len(reduce.drop_buried(s, 0.02)) == 2
+    assert len(reduce.reduce(s, 0.02, exact=True).segments) == 2
+    assert len(reduce.reduce(s, 0.02).segments) == 2
+
+
+def twig(offset):
+    """A 10 mm stem of radius 0.4 and a twig from its middle whose tip is ``offset`` off the axis."""
+    return seg_of([[0, 0, 0], [5, 0, 0]], [[10, 0, 0], [5 + 2 * offset, offset, 0]], radius=0.4)
+
+
+def test_a_twig_within_the_tolerance_is_absorbed_only_when_not_exact():
+    s = twig(0.01)
+    assert len(reduce.reduce(s, 0.05, exact=True).segments) == 2
+    r = reduce.reduce(s, 0.05)
+    assert (len(r.segments), r.absorbed, r.buried) == (1, 1, 0)
+    assert r.facet_share < 1.0  # the facets gave up part of the tolerance to absorb it
+    # a twig that shows (3 tolerances off the axis) stays
+    assert len(reduce.reduce(twig(0.15), 0.05).segments) == 2
+
+
+def test_each_capsule_goes_only_into_a_kept_one():
+    # a chain of ever shorter twigs, each within the tolerance of the one before:
+    # all go into the stem, none into a twig that went
+    s = seg_of([[0, 0, 0], [1, 0, 0], [1, 0, 0], [1, 0, 0]],
+               [[9, 0, 0], [1.5, 0.012, 0], [1.4, 0.015, 0], [1.3, 0.02, 0]], radius=0.4)
+    r = reduce.reduce(s, 0.05)
+    assert len(r.segments) == 1 and r.segments.end.tolist() == [[9, 0, 0]]
+
+
+def test_absorbing_keeps_the_solid_within_the_tolerance():
+    # The paper's flower, so small at n = 4 that its last twigs are 0.025 mm long:
+    # round capsules shrunk by the tolerance must lie inside the union of what is kept,
+    # and that union inside the round capsules.
+    from fabricate import spec, pipeline, turtle
+    s = spec.loads('[lsystem]\naxiom = "F"\niterations = 4\nangle = 30\n'
+                   'rules = ["F -> F[+F]F[-F]F"]\n[turtle]\nstep = 2.0\n'
+                   'step_scale = 0.3333333333333333\nradius = 0.4\n')
+    mods, n = pipeline.derive(s)
+    seg, _ = turtle.interpret(mods, s.turtle, s.lsystem.angle, n)
+    tol = 0.05
+    r = reduce.reduce(seg, tol)
+    assert r.absorbed >= 0.75 * (len(seg) - r.merged)  # the last twigs
+    kept = union.solidify(solids.capsules(r.segments, tol, np.linspace(0, 6, len(r.segments)),
+                                          r.sides))
+    shrunk = replace(seg, radius=seg.radius - tol)
+    inner = union.solidify(solids.capsules(shrunk, tol, np.zeros(len(seg)),
+                                           np.full(len(seg), 24)))
+    assert (inner - kept).volume() <= 1e-9 * kept.volume()
+    v = np.asarray(kept.to_mesh64().vert_properties)[:, :3]
+    d = seg.end - seg.start
+    t = np.clip(np.einsum("vsk,sk->vs", v[:, None, :] - seg.start[None], d)
+                / np.einsum("sk,sk->s", d, d), 0, 1)
+    dist = np.linalg.norm(v[:, None, :] - (seg.start[None] + t[..., None] * d[None]), axis=2)
+    assert np.all((dist - seg.radius[None]).min(axis=1) <= 1e-9)
+
+
+def _sample_segments(path, n, min_radius):
+    from fabricate import spec, pipeline, turtle
+    s = spec.load(path).with_iterations(n)
+    mods, it = pipeline.derive(s)
+    seg, _ = turtle.interpret(mods, s.turtle, s.lsystem.angle, it)
+    return replace(seg, radius=np.maximum(seg.radius, min_radius))
+
+
+@pytest.mark.parametrize("name, n", [("seed-flower", 3), ("seed-tree", 3), ("abop-1.24c", 2),
+                                     ("abop-1.25-bush", 4), ("abop-2.8-ternary", 3),
+                                     ("abop-2.6-monopodial", 7)])
+def test_exact_reduction_keeps_the_union_volume_of_every_capsule(name, n):
+    # Unreduced: every drawn segment its own capsule. Same frames (roll 0), so
+    # collinear pieces give exactly the merged capsule and buried ones add nothing.
+    from fabricate import profiles
+    from conftest import ROOT
+    tol = profiles.Tolerances.from_profile(profiles.load("prusa-mk4"))
+    seg = _sample_segments(ROOT / "samples" / f"{name}.toml", n, tol.min_radius)
+    r = reduce.reduce(seg, tol.chord_error, exact=True)
+    assert r.absorbed == 0 and len(r.segments) + r.merged + r.buried == len(seg)
+    full = union.solidify(solids.capsules(seg, tol.chord_error, np.zeros(len(seg)))).volume()
+    kept = union.solidify(solids.capsules(r.segments, tol.chord_error, np.zeros(len(r.segments)),
+                                          r.sides)).volume()
+    assert abs(full - kept) <= 1e-6 * full
