@@ -1,18 +1,23 @@
 """fabricate against the ways people union capsules today (not part of the test suite).
 
-    python3 bench/compare.py [--max-n 5] [--cap 300]
+    python3 bench/compare.py [--max-n 6] [--cap 120]
 
-For the paper's system (F -> F[+F]F[-F]F, 30°, six sections, step_scale 1/3,
-radius 0.4 mm, 150 mm across) at n = 1..max-n, each method builds the same
-segment set in a fresh process, with a time cap:
+Figures: the paper's system (F -> F[+F]F[-F]F, 30°, six sections, step_scale 1/3,
+radius 0.4 mm, 150 mm across) at n = 1..max-n; the paper's 3D tree
+(samples/seed-tree, n = 5); two ABOP plants without symmetry (samples/abop-1.25-bush,
+n = 7, 3D; samples/abop-1.24a, n = 6). Each method builds the same segments (thickened
+to prusa-mk4's minimum feature) in a fresh process, with a time cap; a method that
+hit the cap is not run on larger figures of the same series:
 
   fabricate      the whole `fabricate build` command (verified STL, 3MF, PNG, report)
   manifold-raw   one batched manifold3d union of every capsule (12-sided, no reduction)
   trimesh        trimesh capsules unioned by trimesh.boolean.union (manifold engine)
-  openscad       OpenSCAD (Debian package `openscad`, if installed): hull() of sphere pairs
+  openscad       OpenSCAD (Debian package `openscad`): union() of hull() of sphere pairs
+  pythonscad     PythonSCAD (PyPI `pythonscad`): the same construction from Python
 
 Prints wall time, peak memory and output triangles, and the ratio to fabricate;
-writes bench/results/compare.md and compare.csv.
+writes bench/results/compare.md, compare.csv and compare.png (time against raw
+segments, log-log).
 """
 
 from __future__ import annotations
@@ -53,10 +58,12 @@ import json, sys, numpy as np
 sys.path.insert(0, {root!r})
 from fabricate import spec, pipeline, turtle
 from fabricate.segments import radial_copies
-s = spec.load({spec!r})
+from dataclasses import replace
+s = spec.load({spec!r}).with_iterations({n})
 mods, n = pipeline.derive(s)
 seg, _ = turtle.interpret(mods, s.turtle, s.lsystem.angle, n)
 seg = radial_copies(seg, s.copies)
+seg = replace(seg, radius=np.maximum(seg.radius, 0.225))  # prusa-mk4's minimum feature
 method = {method!r}
 if method == "manifold-raw":
     import manifold3d as m3d
@@ -76,16 +83,32 @@ elif method == "trimesh":
         caps.append(c)
     out = trimesh.boolean.union(caps, engine="manifold")
     tris = len(out.faces)
+elif method == "pythonscad":
+    import openscad as ps
+    caps = [ps.hull(ps.sphere(float(r), fn=12).translate([float(x) for x in a]),
+                    ps.sphere(float(r), fn=12).translate([float(x) for x in b]))
+            for a, b, r in zip(seg.start, seg.end, seg.radius)]
+    ps.export(ps.union(caps), sys.argv[1])
+    import trimesh
+    tris = len(trimesh.load(sys.argv[1]).faces)
 elif method == "openscad-scad":
     lines = ["union() {{"]
     for a, b, r in zip(seg.start, seg.end, seg.radius):
-        lines.append("hull(){{translate([%r,%r,%r]) sphere(r=%r,$fn=12); translate([%r,%r,%r]) sphere(r=%r,$fn=12);}}"
-                     % (*a, r, *b, r))
+        lines.append("hull(){{translate([%.9g,%.9g,%.9g]) sphere(r=%.9g,$fn=12); "
+                     "translate([%.9g,%.9g,%.9g]) sphere(r=%.9g,$fn=12);}}"
+                     % tuple(float(x) for x in (*a, r, *b, r)))
     lines.append("}}")
-    open(sys.argv[2], "w").write("\n".join(lines))
+    open(sys.argv[1], "w").write("\n".join(lines))
     tris = 0
 print("RESULT", json.dumps({{"segments": len(seg), "triangles": int(tris)}}))
 '''
+
+
+FIGURES = [("flower", None, n) for n in range(1, 8)] + [
+    ("seed-tree", "samples/seed-tree.toml", 5),
+    ("abop-1.25-bush", "samples/abop-1.25-bush.toml", 7),
+    ("abop-1.24a", "samples/abop-1.24a.toml", 6)]
+METHODS = ("fabricate", "manifold-raw", "trimesh", "openscad", "pythonscad")
 
 
 def run(args: list[str], cap: float) -> tuple[float | None, float | None, str]:
@@ -95,69 +118,110 @@ def run(args: list[str], cap: float) -> tuple[float | None, float | None, str]:
     return wall, peak, r.stdout + r.stderr
 
 
+def one(method: str, spec: Path, n: int, tmp: Path, cap: float) -> dict:
+    """Wall, peak, triangles and segments of one method on one figure."""
+    if method == "fabricate":
+        out_dir = tmp / "o"
+        shutil.rmtree(out_dir, ignore_errors=True)
+        wall, peak, out = run(["-m", "fabricate.cli", "build", str(spec), "-p", "prusa-mk4",
+                               "-n", str(n), "-o", str(out_dir)], cap)
+        reps = list(out_dir.glob("*.report.json"))
+        rep = json.loads(reps[0].read_text()) if wall and reps else None
+        return {"wall": wall if rep else None, "peak": peak,
+                "triangles": rep["triangles"] if rep else None,
+                "segments": rep["segments"] if rep else None,
+                "note": "" if rep else ("timeout" if out == "timeout" else out.strip()[-120:])}
+    worker = tmp / f"w_{method}.py"
+    kind = "openscad-scad" if method == "openscad" else method
+    worker.write_text(WORKER.format(root=str(ROOT), spec=str(spec), n=n, method=kind))
+    target = tmp / ("f.scad" if method == "openscad" else "f.stl")
+    wall, peak, out = run([str(worker), str(target)], cap)
+    m = re.search(r"RESULT (.*)", out or "")
+    info = json.loads(m.group(1)) if m else {}
+    if method != "openscad" or not m:
+        return {"wall": wall if m else None, "peak": peak, "triangles": info.get("triangles"),
+                "segments": info.get("segments"), "note": "timeout" if out == "timeout" else ""}
+    # OpenSCAD itself, under GNU time for its own peak memory
+    t0 = time.perf_counter()
+    try:
+        r = subprocess.run(["/usr/bin/time", "-f", "PEAK_KB %M", shutil.which("openscad"),
+                            "-o", str(tmp / "f.stl"), str(target)],
+                           capture_output=True, text=True, timeout=cap)
+    except subprocess.TimeoutExpired:
+        return {"wall": None, "peak": None, "triangles": None, "segments": info["segments"],
+                "note": "timeout"}
+    wall = time.perf_counter() - t0
+    pk = re.search(r"PEAK_KB (\d+)", r.stderr)
+    import trimesh
+    ok = r.returncode == 0 and (tmp / "f.stl").exists()
+    return {"wall": wall if ok else None, "peak": int(pk.group(1)) / 1024 if pk else None,
+            "triangles": len(trimesh.load(tmp / "f.stl").faces) if ok else None,
+            "segments": info["segments"], "note": "" if ok else r.stderr.strip()[-120:]}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--max-n", type=int, default=5)
-    ap.add_argument("--cap", type=float, default=300.0)
+    ap.add_argument("--max-n", type=int, default=6, help="largest flower iteration count")
+    ap.add_argument("--cap", type=float, default=120.0, help="seconds per run")
+    ap.add_argument("--methods", default=",".join(METHODS))
+    ap.add_argument("--figures", default="flower,seed-tree,abop-1.25-bush,abop-1.24a")
     args = ap.parse_args()
-    openscad = shutil.which("openscad")
+    methods = [m for m in args.methods.split(",")
+               if m != "openscad" or shutil.which("openscad")]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        for n in range(1, args.max_n + 1):
-            spec = tmp / f"flower{n}.toml"
-            spec.write_text(SPEC.format(n=n))
-            res: dict[str, dict] = {}
-            wall, peak, out = run(["-m", "fabricate.cli",
-                                   "build", str(spec), "-p", "prusa-mk4", "-o", str(tmp / "o")],
-                                  args.cap)
-            rep = tmp / "o" / "flower.report.json"
-            tri = json.loads(rep.read_text())["triangles"] if wall and rep.exists() else None
-            res["fabricate"] = {"wall": wall, "peak": peak, "triangles": tri, "note": "" if tri else out[-200:]}
-            segments = None
-            for method in ("manifold-raw", "trimesh"):
-                w = tmp / f"w_{method}.py"
-                w.write_text(WORKER.format(root=str(ROOT), spec=str(spec), method=method))
-                wall, peak, out = run([str(w)], args.cap)
-                m = re.search(r"RESULT (.*)", out or "")
-                info = json.loads(m.group(1)) if m else {}
-                segments = info.get("segments", segments)
-                res[method] = {"wall": wall, "peak": peak, "triangles": info.get("triangles"),
-                               "note": "timeout" if out == "timeout" else ""}
-            if openscad:
-                w = tmp / "w_scad.py"
-                w.write_text(WORKER.format(root=str(ROOT), spec=str(spec), method="openscad-scad"))
-                subprocess.run([sys.executable, str(w), str(tmp / "f.scad")], capture_output=True)
-                t0 = time.perf_counter()
-                try:
-                    subprocess.run([openscad, "-o", str(tmp / "f.stl"), str(tmp / "f.scad")],
-                                   capture_output=True, timeout=args.cap)
-                    wall, out = time.perf_counter() - t0, ""
-                except subprocess.TimeoutExpired:
-                    wall, out = None, "timeout"
-                res["openscad"] = {"wall": wall, "peak": None, "triangles": None,
-                                   "note": "timeout" if out == "timeout" else ""}
+        capped: set[tuple[str, str]] = set()
+        for name, path, n in FIGURES:
+            if (path is None and n > args.max_n) or name not in args.figures.split(","):
+                continue
+            spec = tmp / "flower.toml" if path is None else ROOT / path
+            if path is None:
+                spec.write_text(SPEC.format(n=n))
+            res = {}
+            for method in methods:
+                if (name, method) in capped:
+                    res[method] = {"wall": None, "peak": None, "triangles": None,
+                                   "segments": None, "note": "skipped: capped on a smaller n"}
+                    continue
+                # fabricate runs to the end (it is what the others are measured against)
+                res[method] = one(method, spec, n, tmp,
+                                  args.cap * 4 if method == "fabricate" else args.cap)
+                if res[method]["note"] == "timeout":
+                    capped.add((name, method))
+            segments = next((r["segments"] for r in res.values() if r["segments"]), None)
+            fab = res.get("fabricate", {}).get("wall")
             for method, r in res.items():
-                row = {"n": n, "segments": segments, "method": method, **r}
-                fab = res["fabricate"]["wall"]
-                row["ratio"] = (r["wall"] / fab) if (r["wall"] and fab) else None
+                row = {"figure": name, "n": n, **r, "segments": segments, "method": method,
+                       "ratio": (r["wall"] / fab) if (r["wall"] and fab) else None}
                 rows.append(row)
                 print(json.dumps(row), flush=True)
     out = ROOT / "bench" / "results"
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "compare.csv", "w", newline="") as fh:
-        wr = csv.DictWriter(fh, fieldnames=["n", "segments", "method", "wall", "peak", "triangles", "ratio", "note"])
+        wr = csv.DictWriter(fh, fieldnames=["figure", "n", "segments", "method", "wall", "peak",
+                                            "triangles", "ratio", "note"])
         wr.writeheader()
         wr.writerows(rows)
-    lines = ["| n | segments | method | wall s | peak MB | triangles | × fabricate |", "|---|---|---|---|---|---|---|"]
+    lines = ["| figure | n | segments | method | wall s | peak MB | triangles | × fabricate |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        wall = f"{r['wall']:.1f}" if r["wall"] else f"> {args.cap:.0f} (cap)"
-        peak = f"{r['peak']:.0f}" if r["peak"] else "-"
+        if r["wall"]:
+            wall = f"{r['wall']:.1f}"
+        elif r["note"] == "timeout":
+            wall = f"> {args.cap:.0f} (cap)"
+        elif r["note"].startswith("skipped"):
+            wall = f"> {args.cap:.0f} (capped before)"
+        else:
+            wall = "failed"
+        peak = f"{r['peak']:.0f}" if r["peak"] and r["wall"] else "-"
         tri = f"{r['triangles']:,}" if r["triangles"] else "-"
-        ratio = f"{r['ratio']:.2f}" if r["ratio"] else "-"
-        lines.append(f"| {r['n']} | {r['segments']:,} | {r['method']} | {wall} | {peak} | {tri} | {ratio} |")
+        ratio = f"{r['ratio']:.1f}" if r["ratio"] else "-"
+        seg = f"{r['segments']:,}" if r["segments"] else "-"
+        lines.append(f"| {r['figure']} | {r['n']} | {seg} | {r['method']} | {wall} | {peak} "
+                     f"| {tri} | {ratio} |")
     (out / "compare.md").write_text("\n".join(lines) + "\n")
-    plot(rows, out / "compare.png")
+    plot([r for r in rows if r["figure"] == "flower"], out / "compare.png")
     print("\n".join(lines))
 
 
@@ -185,9 +249,10 @@ def plot(rows: list[dict], path: Path) -> None:
     for e in range(y0, y1 + 1):
         d.text((8, Y(10 ** e) - 6), f"{10 ** e:g} s", fill="black")
     d.text((w // 2 - 60, h - 25), "raw segments (log)", fill="black")
-    d.text((m, 20), "wall time (log) - bench/compare.py", fill="black")
+    d.text((m, 20), "paper's flower: wall time (log) - bench/compare.py", fill="black")
     colours = {"fabricate": (46, 139, 61), "manifold-raw": (79, 163, 216),
-               "trimesh": (224, 112, 155), "openscad": (139, 90, 43)}
+               "trimesh": (224, 112, 155), "openscad": (139, 90, 43),
+               "pythonscad": (120, 60, 160)}
     for k, method in enumerate(dict.fromkeys(r["method"] for r in rows)):
         line = [(X(r["segments"]), Y(r["wall"])) for r in rows
                 if r["method"] == method and r["wall"] and r["segments"]]

@@ -30,10 +30,14 @@ class Verification:
         return self.boundary_edges == 0 and self.non_manifold_edges == 0
 
     @property
-    def ok(self) -> bool:
+    def clean(self) -> bool:
+        """Closed, manifold and free of self-intersections (bodies not counted)."""
         return (self.watertight and self.non_manifold_vertices == 0
-                and self.self_intersecting_faces == 0 and self.volume_mm3 > 0
-                and self.bodies == 1)
+                and self.self_intersecting_faces == 0)
+
+    @property
+    def ok(self) -> bool:
+        return self.clean and self.volume_mm3 > 0 and self.bodies == 1
 
     def problems(self) -> list[str]:
         """Human-readable reasons why ``ok`` is false (empty when it is true)."""

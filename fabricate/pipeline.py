@@ -32,7 +32,7 @@ MAX_SEGMENTS = 2_000_000
 # ... and one left with more capsules than this once reduced (the union's cost).
 MAX_CAPSULES = 60_000
 # Re-rolling the capsules whose faces came out self-intersecting (see solids.py).
-MAX_ATTEMPTS = 4
+MAX_ATTEMPTS = 6
 ROLL_SEED = 20261215
 # Folds left by rounding are mended by merging vertices closer than this share of
 # the tolerance (mesh.collapse_near): 1 µm at 0.05 mm, then 4 µm.
@@ -41,6 +41,9 @@ MEND_ROUNDS = 2
 # Sections are simplified to this share of the tolerance, and kept only if pymeshlab
 # measures them within the whole tolerance of the exact section.
 SIMPLIFY_SHARE = 0.5
+# ... and only when that saves this share of the triangles: a simplified union is
+# more often not clean (collapses that cross), and a retry costs a whole union.
+SIMPLIFY_GAIN = 0.2
 # Polygons print as plates this many minimum features thick: a leaf tilted against
 # the layers then still gets two perimeters.
 PLATE_FEATURES = 2.0
@@ -396,10 +399,13 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
     """Union, simplify, finish (islands, orientation, base), place and verify; mend
     folds left by rounding, re-roll capsules that produced other bad faces.
 
-    The section is simplified before it is rotated into place (one sixth of the
-    work with six copies); the last attempt is not simplified. Returns (manifold,
-    mesh, verification, attempts, simplified, info); ``info["deviation"]`` is the
-    Hausdorff distance (mm) of the simplified section from the exact one.
+    With symmetry the section is verified on its own before it is rotated into
+    place: most bad unions show there already, at a sixth of the cost of the whole.
+    The section is simplified before the rotation, and the simplified one used only
+    where it pays (SIMPLIFY_GAIN), stays within the tolerance and verifies.
+    Returns (manifold, mesh, verification, attempts, simplified, info);
+    ``info["deviation"]`` is the Hausdorff distance (mm) of the simplified section
+    from the exact one.
     """
     rng = np.random.default_rng(ROLL_SEED)
     roll = rng.uniform(0.0, 2.0 * np.pi, len(seg))
@@ -411,45 +417,68 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
         for k, p in enumerate(plate_parts):
             id_to_source[p.original_id()] = len(parts) + k
         exact = union.section(parts + plate_parts)
-        one, deviation = exact, 0.0
+        simple, deviation = None, 0.0
         if simplify and attempt < MAX_ATTEMPTS:
-            # manifold3d's simplify(t) was measured to move surfaces up to 1.25 t
-            simple = finish.simplify(exact, SIMPLIFY_SHARE * tol.chord_error)
-            if simple.num_tri() < exact.num_tri():
-                deviation = _deviation(from_manifold(exact), from_manifold(simple))
-                if deviation <= tol.chord_error:
-                    one = simple
-        solid, info = _finish(union.around(one, copies), plan, tol.build_volume)
-        mesh = from_manifold(solid, id_to_source, copies, info["rotation"])
-        v = checks.measure(mesh)
-        info["mended_faces"] = 0
-        for k in range(MEND_ROUNDS):
-            if not (v.self_intersecting_faces and v.watertight and not v.non_manifold_vertices):
-                break
-            # folds from rounding to float32: mend them in place (far cheaper than a union)
-            mended = collapse_near(mesh, np.asarray(v.bad_faces),
-                                   MEND_RADIUS * 4.0 ** k * tol.chord_error)
-            mv = checks.measure(mended)
-            if not (mv.watertight and mv.self_intersecting_faces < v.self_intersecting_faces):
-                break
-            info["mended_faces"] += v.self_intersecting_faces - mv.self_intersecting_faces
-            mesh, v = mended, mv
-        last = v
-        if v.ok:
-            info["parts"] = parts + plate_parts
-            info["plate_owner"] = np.asarray(plate_owner, dtype=np.int64)
-            info["deviation"] = deviation if one is not exact else 0.0
-            return solid, mesh, v, attempt, one is not exact, info
+            simple, deviation = _simplified(exact, tol.chord_error)
+        bad_mesh, bad = None, None
+        if copies > 1:
+            sm = from_manifold(exact, id_to_source)
+            sv = checks.measure(sm)
+            if not sv.clean:
+                bad_mesh, bad = sm, sv
+            elif simple is not None and not checks.measure(from_manifold(simple)).clean:
+                simple = None
+        if bad is None:
+            for one in ([simple] if simple is not None else []) + [exact]:
+                solid, info, mesh, v = _whole(one, copies, plan, tol, id_to_source)
+                if v.ok:
+                    info["parts"] = parts + plate_parts
+                    info["plate_owner"] = np.asarray(plate_owner, dtype=np.int64)
+                    info["deviation"] = deviation if one is simple else 0.0
+                    return solid, mesh, v, attempt, one is simple, info
+            bad_mesh, bad = mesh, v
+        last = bad
         # Near-coplanar facets of overlapping capsules leave float-precision folds
         # and pinched edges: turn the capsules involved to other angles and union again.
-        involved = np.unique(mesh.source[list(v.bad_faces)])
+        involved = np.unique(bad_mesh.source[list(bad.bad_faces)])
         involved = involved[(involved >= 0) & (involved < len(seg))]
-        if v.boundary_edges or not len(involved):
+        if bad.boundary_edges or not len(involved):
             break
         roll = roll.copy()
         roll[involved] = rng.uniform(0.0, 2.0 * np.pi, len(involved))
     assert last is not None
     raise GeometryError("the union is not a clean solid: " + "; ".join(last.problems()))
+
+
+def _simplified(exact, tolerance: float):
+    """The simplified section and its deviation, or (None, 0.0) where that does not pay."""
+    # manifold3d's simplify(t) was measured to move surfaces up to 1.25 t
+    simple = finish.simplify(exact, SIMPLIFY_SHARE * tolerance)
+    if simple.num_tri() > (1.0 - SIMPLIFY_GAIN) * exact.num_tri():
+        return None, 0.0
+    deviation = _deviation(from_manifold(exact), from_manifold(simple))
+    return (simple, deviation) if deviation <= tolerance else (None, 0.0)
+
+
+def _whole(one, copies: int, plan: _Plan, tol: Tolerances, id_to_source: dict[int, int]):
+    """Rotate ``one`` section into place, finish, and verify the mesh as written,
+    mending rounding folds in place. Returns (manifold, info, mesh, verification)."""
+    solid, info = _finish(union.around(one, copies), plan, tol.build_volume)
+    mesh = from_manifold(solid, id_to_source, copies, info["rotation"])
+    v = checks.measure(mesh)
+    info["mended_faces"] = 0
+    for k in range(MEND_ROUNDS):
+        if not (v.self_intersecting_faces and v.watertight and not v.non_manifold_vertices):
+            break
+        # folds from rounding to float32: mend them in place (far cheaper than a union)
+        mended = collapse_near(mesh, np.asarray(v.bad_faces),
+                               MEND_RADIUS * 4.0 ** k * tol.chord_error)
+        mv = checks.measure(mended)
+        if not (mv.watertight and mv.self_intersecting_faces < v.self_intersecting_faces):
+            break
+        info["mended_faces"] += v.self_intersecting_faces - mv.self_intersecting_faces
+        mesh, v = mended, mv
+    return solid, info, mesh, v
 
 
 def _prepare_out_dir(out_dir: Path) -> Path:

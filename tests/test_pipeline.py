@@ -56,3 +56,23 @@ def test_polygons_become_part_of_the_one_solid():
     assert b.report["polygons"] == 1 and b.report["bodies"] == 1
     lo, hi = b.mesh.bounds()
     np.testing.assert_allclose((hi - lo)[:2], [21.0, 11.0], atol=0.1)  # strand plus leaf
+
+
+def test_detail_below_the_tolerance_costs_nothing(tmp_path):
+    # The paper's flower at n = 6 and n = 5, 12 mm across: the sixth iteration adds
+    # twigs 0.03 mm long to 0.8 mm strands. They are absorbed, so n = 6 unions no
+    # more capsules than n = 5, and the printed file stays one closed body.
+    text = ('name = "tiny"\n[lsystem]\naxiom = "F"\niterations = {n}\nangle = 30\n'
+            'rules = ["F -> F[+F]F[-F]F"]\n[turtle]\nstep = 6\n'
+            'step_scale = 0.3333333333333333\nradius = 0.4\nheading = [1, 0, 0]\n'
+            'up = [0, 0, 1]\n[symmetry]\ncopies = 6\n')
+    five = pipeline.build(spec.loads(text.format(n=5)), MK4, None)
+    six = pipeline.build(spec.loads(text.format(n=6)), MK4, tmp_path)
+    r = six.report
+    assert r["segments"] == 5 * five.report["segments"] == 93_750
+    assert r["reduction"]["absorbed"] >= 0.75 * (r["segments"] - r["reduction"]["merged"])
+    assert r["capsules"] <= five.report["capsules"]
+    stl = trimesh.load(tmp_path / "tiny.stl")
+    assert stl.is_watertight and stl.is_volume and len(stl.split(only_watertight=False)) == 1
+    # within the tolerance of n = 5's solid, which lacks only those twigs
+    assert r["volume_mm3"] == pytest.approx(five.report["volume_mm3"], rel=0.05)
