@@ -34,7 +34,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from peak import run as peak_run  # noqa: E402
+from peak import run as peak_run, run_group  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 SPEC = """name = "flower"
@@ -143,11 +143,9 @@ def one(method: str, spec: Path, n: int, tmp: Path, cap: float) -> dict:
                 "segments": info.get("segments"), "note": "timeout" if out == "timeout" else ""}
     # OpenSCAD itself, under GNU time for its own peak memory
     t0 = time.perf_counter()
-    try:
-        r = subprocess.run(["/usr/bin/time", "-f", "PEAK_KB %M", shutil.which("openscad"),
-                            "-o", str(tmp / "f.stl"), str(target)],
-                           capture_output=True, text=True, timeout=cap)
-    except subprocess.TimeoutExpired:
+    r = run_group(["/usr/bin/time", "-f", "PEAK_KB %M", shutil.which("openscad"),
+                   "-o", str(tmp / "f.stl"), str(target)], cap)
+    if r is None:
         return {"wall": None, "peak": None, "triangles": None, "segments": info["segments"],
                 "note": "timeout"}
     wall = time.perf_counter() - t0

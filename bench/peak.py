@@ -34,11 +34,30 @@ def run(args: list[str], timeout: float | None = None):
     Returns (CompletedProcess or None on timeout, wall seconds, peak MB or None).
     """
     t0 = time.perf_counter()
-    try:
-        r = subprocess.run([sys.executable, "-c", WRAPPER, *args], capture_output=True,
-                           text=True, timeout=timeout)
-    except subprocess.TimeoutExpired:
+    r = run_group([sys.executable, "-c", WRAPPER, *args], timeout)
+    if r is None:
         return None, time.perf_counter() - t0, None
     wall = time.perf_counter() - t0
     m = re.search(r"PEAK_KB (\d+)", r.stdout)
     return r, wall, (int(m.group(1)) / 1024.0 if m else None)
+
+
+def run_group(cmd: list[str], timeout: float | None):
+    """subprocess.run in a new process group, the whole group killed on timeout.
+
+    subprocess.run's timeout kills only the direct child: a program it started
+    (openscad under GNU time, worker children) would go on using the CPU and slow
+    every later measurement. Returns the CompletedProcess, or None on timeout.
+    """
+    import os
+    import signal
+
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True)
+    try:
+        out, err = p.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(p.pid, signal.SIGKILL)
+        p.communicate()
+        return None
+    return subprocess.CompletedProcess(cmd, p.returncode, out, err)

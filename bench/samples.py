@@ -58,7 +58,8 @@ def main() -> None:
                 stl = next(out.glob("*.stl"))
                 tm = trimesh.load(stl)
                 row.update(n=rep["iterations"], segments=rep["segments"],
-                           triangles=rep["triangles"], attempts=rep["union_attempts"],
+                           capsules=rep["capsules"], triangles=rep["triangles"],
+                           attempts=rep["union_attempts"], mended=rep["folds_mended"],
                            trimesh_ok=bool(tm.is_watertight and tm.is_winding_consistent
                                            and len(tm.split(only_watertight=False)) == 1))
                 if slicer:
@@ -75,16 +76,17 @@ def main() -> None:
                 row["error"] = tail
             rows.append(row)
             print(json.dumps(row), flush=True)
-    lines = ["| sample | n | segments | triangles | union attempts | wall s | peak MB | "
-             "trimesh closed, 1 body | PrusaSlicer manifold |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| sample | n | segments | capsules | triangles | union attempts | folds mended "
+             "| wall s | peak MB | trimesh closed, 1 body | PrusaSlicer manifold |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if r["exit"] == 0:
-            lines.append(f"| {r['sample']} | {r['n']} | {r['segments']:,} | {r['triangles']:,} | "
-                         f"{r['attempts']} | {r['seconds']:.1f} | {r['peak_mb']:.0f} | "
+            lines.append(f"| {r['sample']} | {r['n']} | {r['segments']:,} | {r['capsules']:,} | "
+                         f"{r['triangles']:,} | {r['attempts']} | {r['mended']} | "
+                         f"{r['seconds']:.1f} | {r['peak_mb']:.0f} | "
                          f"{'yes' if r['trimesh_ok'] else 'NO'} | {r.get('slicer_manifold', '-')} |")
         else:
-            lines.append(f"| {r['sample']} | | | | | {r['seconds']:.1f} | {r['peak_mb']:.0f} | "
+            lines.append(f"| {r['sample']} | | | | | | | {r['seconds']:.1f} | {r['peak_mb']:.0f} | "
                          f"exit {r['exit']}: {r['error']} | |")
     (ROOT / "bench" / "results").mkdir(parents=True, exist_ok=True)
     (ROOT / "bench" / "results" / "samples.md").write_text("\n".join(lines) + "\n")
