@@ -147,8 +147,8 @@ def reduce(seg: Segments, tolerance: float, exact: bool = False) -> Reduced:
     n = len(merged)
     r = merged.radius
     shares = (1.0,) if exact else FACET_SHARES
-    i, j, gap = _containers(merged, 0.0 if exact else tolerance)
     rank = _rank(merged)
+    i, j, gap = _containers(merged, rank, 0.0 if exact else tolerance)
     best: tuple | None = None
     for share in shares:
         sides = sides_for(r, share * tolerance)
@@ -173,12 +173,13 @@ def _rank(seg: Segments) -> np.ndarray:
     return rank
 
 
-def _containers(seg: Segments, slack: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _containers(seg: Segments, rank: np.ndarray,
+                slack: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pairs (i, j) where capsule j may hold capsule i, and their gap.
 
     gap = (largest distance from i's end points to j's axis) + r_i - r_j, so i is
     inside the round capsule j shrunk by s exactly when gap <= -s. Only pairs with
-    gap <= slack and j ranked before i are returned. Candidates come from a
+    gap <= slack and j ranked before i (``rank`` from _rank) are returned. Candidates come from a
     KD-tree over points spaced along every axis, queried at every end point.
 
     Returns (p,) int64 i, (p,) int64 j, (p,) float64 gap.
@@ -201,15 +202,15 @@ def _containers(seg: Segments, slack: float) -> tuple[np.ndarray, np.ndarray, np
     ends = np.concatenate([seg.start, seg.end])
     end_r = np.concatenate([r, r])
     keys = []
-    for radius in np.unique(_classes(end_r)):
-        sel = np.flatnonzero(_classes(end_r) == radius)
+    classes = _classes(end_r)
+    for radius in np.unique(classes):
+        sel = np.flatnonzero(classes == radius)
         reach = max(float(r.max()) - float(radius) + slack, 0.0) + spacing / 2.0
         near = cKDTree(ends[sel]).sparse_distance_matrix(points, reach, output_type="ndarray")
         keys.append((sel[near["i"]] % n) * n + owner[near["j"]])
     pair = np.sort(np.concatenate(keys))  # sorting beats np.unique's hashing here (6 M keys: 0.4 s vs 2.7 s)
     pair = pair[np.concatenate([[True], pair[1:] != pair[:-1]])]
     i, j = pair // n, pair % n
-    rank = _rank(seg)
     ok = (i != j) & (rank[j] < rank[i])
     i, j = i[ok], j[ok]
     a, dj = seg.start[j], d[j]

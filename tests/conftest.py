@@ -29,6 +29,17 @@ rules = ["F -> F[+F]F"]
 """
 
 
+def paper_flower(n: int, step: float, radius: float, copies: int = 1,
+                 up: tuple | None = (0, 0, 1), extra: str = "") -> str:
+    """The source paper's system (F -> F[+F]F[-F]F, 30°, a third shorter per level) as a
+    spec: drawn along +x turning about ``up`` (None: the turtle's default frame)."""
+    frame = f"heading = [1, 0, 0]\nup = [{up[0]}, {up[1]}, {up[2]}]\n" if up else ""
+    sym = f"[symmetry]\ncopies = {copies}\n" if copies > 1 else ""
+    return (f'[lsystem]\naxiom = "F"\niterations = {n}\nangle = 30\n'
+            f'rules = ["F -> F[+F]F[-F]F"]\n[turtle]\nstep = {step}\n'
+            f"step_scale = 0.3333333333333333\nradius = {radius}\n{frame}{sym}{extra}")
+
+
 def prusa_slicer() -> str:
     """Path of prusa-slicer; skips (or fails, with FABRICATE_REQUIRE_SLICER=1) if absent."""
     exe = shutil.which("prusa-slicer")

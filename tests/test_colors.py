@@ -16,29 +16,13 @@ from fabricate import pipeline, profiles, spec, turtle
 from fabricate.cli import app
 from fabricate.segments import radial_copies
 
-from conftest import slice_to_gcode, slicer_info
+from conftest import paper_flower, slice_to_gcode, slicer_info
 from test_export import read_3mf_strict
 
 X1C = profiles.load("bambu-x1c")  # four filaments
-FLOWER = """name = "c"
-[lsystem]
-axiom = "F"
-iterations = 2
-angle = 30
-rules = ["F -> F[+F]F[-F]F"]
-[turtle]
-step = 40
-step_scale = 0.3333333333333333
-radius = 0.8
-heading = [1, 0, 0]
-up = [0, 0, 1]
-[symmetry]
-copies = {copies}
-[print]
-base = "none"
-[output]
-color_by = "{mode}"
-"""
+def flower(copies, mode):
+    return 'name = "c"\n' + paper_flower(
+        2, 40, 0.8, copies, extra=f'[print]\nbase = "none"\n[output]\ncolor_by = "{mode}"\n')
 
 
 def mesh_objects(model):
@@ -65,7 +49,7 @@ def triangle_colors(obj, model):
 @pytest.fixture(scope="module")
 def depth_build(tmp_path_factory):
     out = tmp_path_factory.mktemp("depth")
-    s = spec.loads(FLOWER.format(copies=3, mode="depth"))
+    s = spec.loads(flower(3, "depth"))
     return s, pipeline.build(s, X1C, out), out
 
 
@@ -81,7 +65,7 @@ def test_depth_colours_count_the_bracket_depths(depth_build, tmp_path):
 
 
 def test_section_colours_count_the_copies(tmp_path):
-    s = spec.loads(FLOWER.format(copies=5, mode="section"))
+    s = spec.loads(flower(5, "section"))
     pipeline.build(s, X1C, tmp_path)
     model, warnings = read_3mf_strict((tmp_path / "c.3mf").read_bytes(), tmp_path)
     assert warnings == []
@@ -135,7 +119,7 @@ def test_thumbnail_is_a_png_with_the_opc_relationship(depth_build):
 @pytest.fixture(scope="module")
 def multi_build(tmp_path_factory):
     out = tmp_path_factory.mktemp("multi")
-    s = spec.loads(FLOWER.format(copies=3, mode="depth"))
+    s = spec.loads(flower(3, "depth"))
     return s, pipeline.build(s, X1C, out, multi_material=True), out
 
 
@@ -164,7 +148,7 @@ def test_multi_material_parts_are_closed_disjoint_and_make_the_solid(multi_build
 
 
 def test_filament_count_caps_the_parts(tmp_path):
-    s = spec.loads(FLOWER.format(copies=3, mode="depth"))
+    s = spec.loads(flower(3, "depth"))
     b = pipeline.build(s, profiles.load("prusa-mk4"), tmp_path, multi_material=True)
     assert b.report["multi_material_parts"] == 1 and b.report["colors_merged"] == 2
 
@@ -182,7 +166,7 @@ def test_prusaslicer_loads_and_slices_both_3mf_forms(depth_build, multi_build, w
 def test_preview_command_for_a_spec_and_a_mesh(tmp_path, depth_build):
     _, _, out = depth_build
     p = tmp_path / "f.toml"
-    p.write_text(FLOWER.format(copies=2, mode="depth"))
+    p.write_text(flower(2, "depth"))
     r = CliRunner().invoke(app, ["preview", str(p), "--out", str(tmp_path / "f.png")])
     assert r.exit_code == 0, r.output
     assert Image.open(tmp_path / "f.png").format == "PNG"
@@ -194,6 +178,6 @@ def test_preview_command_for_a_spec_and_a_mesh(tmp_path, depth_build):
 def test_palette_is_validated():
     from fabricate.errors import SpecError
     with pytest.raises(SpecError, match=r"output\.palette\[2\]: 'green' is not a colour"):
-        spec.loads(FLOWER.format(copies=1, mode="depth") + 'palette = ["#00ff00", "green"]\n')
+        spec.loads(flower(1, "depth") + 'palette = ["#00ff00", "green"]\n')
     with pytest.raises(SpecError, match=r"output\.color_by: 'level' is not one of"):
-        spec.loads(FLOWER.format(copies=1, mode="level"))
+        spec.loads(flower(1, "level"))

@@ -14,6 +14,8 @@ from fabricate import pipeline, profiles, spec, turtle
 from fabricate.cli import app
 from fabricate.errors import GeometryError
 
+from conftest import paper_flower
+
 MK4 = profiles.load("prusa-mk4")
 FDM = [p for p in profiles.known() if profiles.load(p).technology == "fdm"]
 
@@ -108,10 +110,7 @@ def test_fit_scales_a_too_big_model_down():
 def test_orient_lays_a_standing_flat_figure_down():
     # The paper's branching drawn in the upright xz-plane overhangs everywhere;
     # lying in the xy-plane it does not.
-    s = spec.loads('[lsystem]\naxiom = "F"\niterations = 2\nangle = 30\n'
-                   'rules = ["F -> F[+F]F[-F]F"]\n[turtle]\nstep = 60\n'
-                   'step_scale = 0.3333333333333333\nradius = 1\nheading = [1, 0, 0]\n'
-                   'up = [0, 1, 0]\n[print]\nbase = "none"\n')
+    s = spec.loads(paper_flower(2, 60, 1, up=(0, 1, 0), extra='[print]\nbase = "none"\n'))
     plain = pipeline.build(s, MK4, None).report
     oriented = pipeline.build(s, MK4, None, orient=True).report
     assert plain["supports_needed"] and not oriented["supports_needed"]

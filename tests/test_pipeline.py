@@ -5,7 +5,7 @@ import trimesh
 from fabricate import pipeline, profiles, spec
 from fabricate.errors import SpecError
 
-from conftest import MINIMAL
+from conftest import MINIMAL, paper_flower
 
 MK4 = profiles.load("prusa-mk4")
 
@@ -62,12 +62,11 @@ def test_detail_below_the_tolerance_costs_nothing(tmp_path):
     # The paper's flower at n = 6 and n = 5, 12 mm across: the sixth iteration adds
     # twigs 0.03 mm long to 0.8 mm strands. They are absorbed, so n = 6 unions no
     # more capsules than n = 5, and the printed file stays one closed body.
-    text = ('name = "tiny"\n[lsystem]\naxiom = "F"\niterations = {n}\nangle = 30\n'
-            'rules = ["F -> F[+F]F[-F]F"]\n[turtle]\nstep = 6\n'
-            'step_scale = 0.3333333333333333\nradius = 0.4\nheading = [1, 0, 0]\n'
-            'up = [0, 0, 1]\n[symmetry]\ncopies = 6\n')
-    five = pipeline.build(spec.loads(text.format(n=5)), MK4, None)
-    six = pipeline.build(spec.loads(text.format(n=6)), MK4, tmp_path)
+    def tiny(n):
+        return spec.loads('name = "tiny"\n' + paper_flower(n, 6, 0.4, copies=6))
+
+    five = pipeline.build(tiny(5), MK4, None)
+    six = pipeline.build(tiny(6), MK4, tmp_path)
     r = six.report
     assert r["segments"] == 5 * five.report["segments"] == 93_750
     assert r["reduction"]["absorbed"] >= 0.75 * (r["segments"] - r["reduction"]["merged"])

@@ -85,6 +85,13 @@ def test_equal_capsules_never_drop_each_other():
     assert len(reduce.reduce(s, 0.02).segments) == 2
 
 
+def _segments(s):
+    """The segments one section of spec ``s`` draws."""
+    from fabricate import pipeline, turtle
+    mods, n = pipeline.derive(s)
+    return turtle.interpret(mods, s.turtle, s.lsystem.angle, n)[0]
+
+
 def twig(offset):
     """A 10 mm stem of radius 0.4 and a twig from its middle whose tip is ``offset`` off the axis."""
     return seg_of([[0, 0, 0], [5, 0, 0]], [[10, 0, 0], [5 + 2 * offset, offset, 0]], radius=0.4)
@@ -113,12 +120,9 @@ def test_absorbing_keeps_the_solid_within_the_tolerance():
     # The paper's flower, so small at n = 4 that its last twigs are 0.025 mm long:
     # round capsules shrunk by the tolerance must lie inside the union of what is kept,
     # and that union inside the round capsules.
-    from fabricate import spec, pipeline, turtle
-    s = spec.loads('[lsystem]\naxiom = "F"\niterations = 4\nangle = 30\n'
-                   'rules = ["F -> F[+F]F[-F]F"]\n[turtle]\nstep = 2.0\n'
-                   'step_scale = 0.3333333333333333\nradius = 0.4\n')
-    mods, n = pipeline.derive(s)
-    seg, _ = turtle.interpret(mods, s.turtle, s.lsystem.angle, n)
+    from fabricate import spec
+    from conftest import paper_flower
+    seg = _segments(spec.loads(paper_flower(4, 2.0, 0.4, up=None)))
     tol = 0.05
     r = reduce.reduce(seg, tol)
     assert r.absorbed >= 0.75 * (len(seg) - r.merged)  # the last twigs
@@ -136,12 +140,6 @@ def test_absorbing_keeps_the_solid_within_the_tolerance():
     assert np.all((dist - seg.radius[None]).min(axis=1) <= 1e-9)
 
 
-def _sample_segments(path, n, min_radius):
-    from fabricate import spec, pipeline, turtle
-    s = spec.load(path).with_iterations(n)
-    mods, it = pipeline.derive(s)
-    seg, _ = turtle.interpret(mods, s.turtle, s.lsystem.angle, it)
-    return replace(seg, radius=np.maximum(seg.radius, min_radius))
 
 
 @pytest.mark.parametrize("name, n", [("seed-flower", 3), ("seed-tree", 3), ("abop-1.24c", 2),
@@ -153,7 +151,9 @@ def test_exact_reduction_keeps_the_union_volume_of_every_capsule(name, n):
     from fabricate import profiles
     from conftest import ROOT
     tol = profiles.Tolerances.from_profile(profiles.load("prusa-mk4"))
-    seg = _sample_segments(ROOT / "samples" / f"{name}.toml", n, tol.min_radius)
+    from fabricate import spec
+    seg = _segments(spec.load(ROOT / "samples" / f"{name}.toml").with_iterations(n))
+    seg = replace(seg, radius=np.maximum(seg.radius, tol.min_radius))
     r = reduce.reduce(seg, tol.chord_error, exact=True)
     assert r.absorbed == 0 and len(r.segments) + r.merged + r.buried == len(seg)
     full = union.solidify(solids.capsules(seg, tol.chord_error, np.zeros(len(seg)))).volume()
