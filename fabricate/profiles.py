@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import tomllib
 from dataclasses import dataclass
-from importlib import resources
+import importlib.util
 from pathlib import Path
 from typing import Any
 
@@ -55,12 +55,14 @@ _OPTIONAL = {"filament_diameter"}  # required for fdm only
 
 def _profile_dir() -> Path:
     """Installed profiles (package data) or, from a source checkout, ``profiles/``."""
-    try:
-        d = Path(str(resources.files("fabricate._profiles")))
-        if d.is_dir():
+    # fabricate._profiles is a namespace package (TOML files only): importlib.resources
+    # gives a MultiplexedPath for it, whose str() is no path, so ask the import system
+    # where it lives instead.
+    found = importlib.util.find_spec("fabricate._profiles")
+    for place in (found.submodule_search_locations or []) if found else []:
+        d = Path(place)
+        if any(d.glob("*.toml")):
             return d
-    except ModuleNotFoundError:
-        pass
     return Path(__file__).resolve().parent.parent / "profiles"
 
 

@@ -1,3 +1,6 @@
+import shutil
+import subprocess
+
 import pytest
 
 from fabricate import profiles
@@ -11,6 +14,17 @@ def test_shipped_profiles_load():
     for name in profiles.known():
         p = profiles.load(name)
         assert all(x > 0 for x in p.build_volume) and p.min_feature > 0 and p.tolerance > 0
+
+
+@pytest.mark.skipif(shutil.which("fabricate") is None, reason="fabricate is not installed")
+def test_installed_command_finds_the_profiles(tmp_path):
+    # The README's first command: `pip install .` then `fabricate ...` from anywhere.
+    # An installed (not editable) package keeps the profiles as package data, which
+    # importlib.resources hands out as a MultiplexedPath, not a path.
+    r = subprocess.run(["fabricate", "profiles"], cwd=tmp_path, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert REQUIRED <= {line.split()[0] for line in r.stdout.splitlines()}
 
 
 def test_makers_build_volumes():
