@@ -1,4 +1,5 @@
-"""Printability checks of a mesh, by pymeshlab (an implementation independent of ours)."""
+"""Printability checks of a mesh: its topology (edge and vertex counts, in numpy) and
+self-intersections (pymeshlab, an implementation independent of ours)."""
 
 from __future__ import annotations
 
@@ -13,12 +14,13 @@ from .mesh import Mesh
 
 @dataclass(frozen=True)
 class Verification:
-    """What pymeshlab measured on a mesh. ``ok`` is the verdict."""
+    """What was measured on a mesh. ``ok`` is the verdict."""
 
     triangles: int
     boundary_edges: int
     non_manifold_edges: int
     non_manifold_vertices: int
+    flipped_edges: int  # edges both faces run the same way: a face turned inside out
     self_intersecting_faces: int
     volume_mm3: float
     bodies: int
@@ -30,10 +32,21 @@ class Verification:
         return self.boundary_edges == 0 and self.non_manifold_edges == 0
 
     @property
+    def sound(self) -> bool:
+        """Closed and manifold, self-intersections allowed (those may be mended in place)."""
+        return self.watertight and self.non_manifold_vertices == 0 and self.flipped_edges == 0
+
+    @property
     def clean(self) -> bool:
         """Closed, manifold and free of self-intersections (bodies not counted)."""
-        return (self.watertight and self.non_manifold_vertices == 0
-                and self.self_intersecting_faces == 0)
+        return self.sound and self.self_intersecting_faces == 0
+
+    @property
+    def defects(self) -> int:
+        """Faults a closed mesh can have: non-manifold edges and vertices, flipped edges,
+        self-intersecting faces."""
+        return (self.non_manifold_edges + self.non_manifold_vertices + self.flipped_edges
+                + self.self_intersecting_faces)
 
     @property
     def ok(self) -> bool:
@@ -48,6 +61,8 @@ class Verification:
             out.append(f"{self.non_manifold_edges} non-manifold edges")
         if self.non_manifold_vertices:
             out.append(f"{self.non_manifold_vertices} non-manifold vertices")
+        if self.flipped_edges:
+            out.append(f"{self.flipped_edges} edges between faces of opposite orientation")
         if self.self_intersecting_faces:
             out.append(f"{self.self_intersecting_faces} self-intersecting faces")
         if not self.volume_mm3 > 0:
@@ -57,37 +72,154 @@ class Verification:
         return out
 
 
-def measure(mesh: Mesh) -> Verification:
-    """Run pymeshlab's topology, self-intersection and volume measures on ``mesh``."""
+def measure(mesh: Mesh, near: np.ndarray | None = None) -> Verification:
+    """Measure the topology, self-intersections and volume of ``mesh``.
+
+    near : (k,) int64 face indices, optional
+        Test for self-intersections only these faces and every face whose box meets
+        theirs. For a mesh changed in place after a full measure (mending), when
+        ``near`` holds every changed face and every face found crossing before: any
+        other pair was measured free of crossings already, and a face can only cross
+        one its box meets. Topology and volume are always measured on the whole mesh.
+    """
     if len(mesh.faces) == 0:
-        return Verification(0, 0, 0, 0, 0, 0.0, 0, 0, ())
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=mesh.vertices,
-                               face_matrix=mesh.faces.astype(np.int32)))
-    topo = ms.get_topological_measures()
-    ms.compute_selection_by_self_intersections_per_face()
-    crossing = np.flatnonzero(ms.current_mesh().face_selection_array())
-    bad = crossing
-    if topo["non_two_manifold_edges"] or topo["non_two_manifold_vertices"]:
-        ms.compute_selection_by_non_manifold_edges_per_face()
-        faces = np.flatnonzero(ms.current_mesh().face_selection_array())
-        ms.compute_selection_by_non_manifold_per_vertex()
-        verts = np.flatnonzero(ms.current_mesh().vertex_selection_array())
-        at_verts = np.flatnonzero(np.isin(mesh.faces, verts).any(axis=1))
-        bad = np.union1d(np.union1d(crossing, faces), at_verts)
-    closed = topo["boundary_edges"] == 0 and topo["non_two_manifold_edges"] == 0
-    volume = enclosed_volume(mesh) if closed else float("nan")
+        return Verification(0, 0, 0, 0, 0, 0, 0.0, 0, 0, ())
+    topo = topology(mesh)
+    crossing = _crossing(mesh, pymeshlab.MeshSet(), near)
+    closed = topo.boundary_edges == 0 and topo.non_manifold_edges == 0
     return Verification(
         triangles=len(mesh.faces),
-        boundary_edges=int(topo["boundary_edges"]),
-        non_manifold_edges=int(topo["non_two_manifold_edges"]),
-        non_manifold_vertices=int(topo["non_two_manifold_vertices"]),
+        boundary_edges=topo.boundary_edges,
+        non_manifold_edges=topo.non_manifold_edges,
+        non_manifold_vertices=topo.non_manifold_vertices,
+        flipped_edges=topo.flipped_edges,
         self_intersecting_faces=int(len(crossing)),
-        volume_mm3=volume,
-        bodies=int(topo["connected_components_number"]),
-        genus=int(topo["genus"]) if closed else -1,
-        bad_faces=tuple(int(i) for i in bad),
+        volume_mm3=enclosed_volume(mesh) if closed else float("nan"),
+        bodies=topo.bodies,
+        genus=topo.genus,
+        bad_faces=tuple(int(i) for i in np.union1d(crossing, topo.bad_faces)),
     )
+
+
+@dataclass(frozen=True)
+class Topology:
+    """Edge and vertex structure of a triangle mesh, as a slicer's reader sees it.
+
+    An edge belongs to one face (boundary), two (manifold) or more (non-manifold);
+    a flipped edge is one that two faces run the same way (a face turned inside
+    out); a non-manifold vertex is one where separate fans of faces touch (a
+    pinch). ``non_manifold_vertices`` and ``genus`` are counted only where every
+    edge is manifold and oriented (else 0 and -1). ``bad_faces`` (k,) int64: the
+    faces on any of these.
+    """
+
+    boundary_edges: int
+    non_manifold_edges: int
+    flipped_edges: int
+    non_manifold_vertices: int
+    bodies: int
+    genus: int
+    bad_faces: np.ndarray
+
+
+def topology(mesh: Mesh) -> Topology:
+    """Count boundary, non-manifold and flipped edges, pinched vertices, bodies and genus.
+
+    pymeshlab's topological measures were replaced by these counts: on the same
+    mesh they changed from call to call within one process (5, then 20 non-manifold
+    edges on a mesh with 5 edges of four faces).
+
+    Corner c = 3 i + k of face i runs the directed edge f[i, k] -> f[i, k + 1].
+    Around a vertex v of a closed, oriented mesh, the corner whose edge leaves v
+    for the vertex before v in its face continues the fan through the shared
+    edge; following that step from every corner splits the corners into cycles,
+    one per fan, and a vertex with more than one fan is a pinch.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    f = mesh.faces
+    nv, nc = len(mesh.vertices), 3 * len(f)
+    tail, head = f.reshape(-1), f[:, [1, 2, 0]].reshape(-1)
+    undirected = np.minimum(tail, head) * nv + np.maximum(tail, head)
+    order = np.argsort(undirected, kind="stable")
+    u = undirected[order]
+    first = np.flatnonzero(np.r_[True, u[1:] != u[:-1]])
+    per_edge = np.diff(np.r_[first, nc])
+    odd = np.repeat((per_edge == 1) | (per_edge > 2), per_edge)
+    directed = tail * nv + head
+    d_order = np.argsort(directed, kind="stable")
+    d = directed[d_order]
+    same = np.flatnonzero(d[1:] == d[:-1])
+    bad = [order[odd] // 3, d_order[same] // 3, d_order[same + 1] // 3]
+    boundary, non_manifold = int(np.sum(per_edge == 1)), int(np.sum(per_edge > 2))
+    used = np.unique(tail)
+    _, part = connected_components(
+        coo_matrix((np.ones(nc, dtype=np.int8), (tail, head)), shape=(nv, nv)), directed=False)
+    bodies = int(len(np.unique(part[used])))
+    pinched, genus = 0, -1
+    if boundary == 0 and non_manifold == 0 and len(same) == 0:
+        before = f[:, [2, 0, 1]].reshape(-1)
+        step = d_order[np.searchsorted(d, tail * nv + before)]
+        n_fans, fan = connected_components(
+            coo_matrix((np.ones(nc, dtype=np.int8), (np.arange(nc), step)), shape=(nc, nc)),
+            directed=False)
+        fan_vertex = np.zeros(n_fans, dtype=np.int64)
+        fan_vertex[fan] = tail
+        fans = np.bincount(fan_vertex, minlength=nv)
+        pinch = np.flatnonzero(fans > 1)
+        pinched = len(pinch)
+        bad.append(np.flatnonzero(np.isin(f, pinch).any(axis=1)))
+        if not pinched:
+            # Euler's formula for closed orientable surfaces: V - E + F = 2 (C - g)
+            genus = bodies - (len(used) - len(first) + len(f)) // 2
+    return Topology(boundary, non_manifold, len(same), pinched, bodies, genus,
+                    np.unique(np.concatenate(bad)))
+
+
+def _crossing(mesh: Mesh, ms: pymeshlab.MeshSet, near: np.ndarray | None) -> np.ndarray:
+    """(c,) int64 faces that cross another face (all of them, or among ``near``'s region)."""
+    if near is None:
+        ms.add_mesh(pymeshlab.Mesh(vertex_matrix=mesh.vertices,
+                                   face_matrix=mesh.faces.astype(np.int32)))
+        ms.compute_selection_by_self_intersections_per_face()
+        return np.flatnonzero(ms.current_mesh().face_selection_array())
+    region = meeting_boxes(mesh, np.asarray(near, dtype=np.int64))
+    if not len(region):
+        return region
+    used, inverse = np.unique(mesh.faces[region], return_inverse=True)
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=mesh.vertices[used],
+                               face_matrix=inverse.reshape(-1, 3).astype(np.int32)))
+    ms.compute_selection_by_self_intersections_per_face()
+    return region[np.flatnonzero(ms.current_mesh().face_selection_array())]
+
+
+def meeting_boxes(mesh: Mesh, faces: np.ndarray) -> np.ndarray:
+    """(r,) int64 sorted indices of ``faces`` and every face whose bounding box meets theirs."""
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    if not len(faces):
+        return np.zeros(0, dtype=np.int64)
+    t = mesh.triangles
+    lo, hi = t.min(axis=1), t.max(axis=1)
+    # one box test per cluster of nearby faces, over the faces in its x slab only
+    centre = (lo[faces] + hi[faces]) / 2.0
+    _, label = connected_components(cKDTree(centre).sparse_distance_matrix(
+        cKDTree(centre), 1.0, output_type="coo_matrix"), directed=False)
+    order = np.argsort(lo[:, 0], kind="stable")
+    lo_x = lo[order, 0]
+    widest = float(np.max(hi[:, 0] - lo[:, 0]))
+    hit = np.zeros(len(t), dtype=bool)
+    for c in range(label.max() + 1):
+        mine = faces[label == c]
+        c_lo, c_hi = lo[mine].min(axis=0), hi[mine].max(axis=0)
+        slab = order[np.searchsorted(lo_x, c_lo[0] - widest):
+                     np.searchsorted(lo_x, c_hi[0], side="right")]
+        meet = np.all(lo[slab] <= c_hi, axis=1) & np.all(hi[slab] >= c_lo, axis=1)
+        hit[slab[meet]] = True
+    hit[faces] = True
+    return np.flatnonzero(hit)
 
 
 def enclosed_volume(mesh: Mesh) -> float:

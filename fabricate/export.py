@@ -17,7 +17,6 @@ from pathlib import Path
 import lib3mf
 import numpy as np
 
-from .errors import FabricateError
 from .mesh import Mesh, areas_normals
 
 
@@ -116,8 +115,6 @@ def _package(meshes: Sequence[Mesh], colors: Sequence[np.ndarray | None],
         fbuf = (lib3mf.Triangle * len(faces)).from_buffer(faces)
         wrapper.checkError(obj, lib.lib3mf_meshobject_setgeometry(
             obj._handle, ctypes.c_uint64(len(verts)), vbuf, ctypes.c_uint64(len(faces)), fbuf))
-        if not obj.IsManifoldAndOriented():
-            raise FabricateError("internal: lib3mf finds the mesh not manifold and oriented")
         if group is not None and col is not None:
             pid = np.asarray(prop_ids, dtype=np.uint32)[np.asarray(col) % len(prop_ids)]
             props = np.empty((len(faces), 4), dtype=np.uint32)

@@ -124,37 +124,60 @@ def weld(verts: np.ndarray, faces: np.ndarray, source: np.ndarray | None = None,
                 section)
 
 
-def collapse_near(mesh: Mesh, faces: np.ndarray, radius: float) -> Mesh:
+def collapse_near(mesh: Mesh, faces: np.ndarray, radius: float) -> tuple[Mesh, np.ndarray]:
     """Merge the vertices closer than ``radius`` around ``faces``, and drop what collapses.
 
-    Rounding a union's vertices to float32 can fold the tiny triangles where
-    several capsule surfaces meet in one spot (a few per million triangles,
-    microns across). Merging each such cluster into one of its vertices (every
-    vertex is a grid point, so the result stays exact in float32) removes the
-    fold and moves the surface by less than ``radius``. Only the vertices of
-    ``faces`` and of the faces around them are merged; the caller verifies the result.
+    Rounding a union's vertices to the grid can fold or pinch the tiny triangles
+    where several capsule surfaces meet in one spot (a few per million triangles,
+    microns across), and can close a thin pocket into a fin: two faces on the same
+    three vertices, back to back. Merging each cluster of close vertices into one of
+    them (every vertex is a grid point, so the result stays on the grid) removes
+    folds and moves the surface by less than ``radius``; a fin encloses nothing and
+    both its faces go. Only the vertices of ``faces`` and of the faces around them
+    are merged; the caller verifies the result.
 
     faces : (k,) int64 indices of the faces to mend.
+    Returns the mended mesh and (s,) int64 indices in it of the faces that moved or
+    were among ``faces`` (what :func:`checks.measure`'s ``near`` needs).
     """
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
 
     f = mesh.faces
+    faces = np.asarray(faces, dtype=np.int64)
     nv = len(mesh.vertices)
-    around = np.isin(f, np.unique(f[np.asarray(faces, dtype=np.int64)])).any(axis=1)
+    around = np.isin(f, np.unique(f[faces])).any(axis=1)
     region = np.unique(f[around])
     pairs = cKDTree(mesh.vertices[region]).query_pairs(radius, output_type="ndarray")
-    if not len(pairs):
-        return mesh
     a, b = region[pairs[:, 0]], region[pairs[:, 1]]
     _, label = connected_components(coo_matrix((np.ones(len(a)), (a, b)), shape=(nv, nv)),
                                     directed=False)
     keep_vertex = np.full(label.max() + 1, nv)
     np.minimum.at(keep_vertex, label, np.arange(nv))
     merged = keep_vertex[label][f]
+    suspect = (merged != f).any(axis=1)
+    suspect[faces] = True
     ok = (merged[:, 0] != merged[:, 1]) & (merged[:, 1] != merged[:, 2]) & \
         (merged[:, 2] != merged[:, 0])
+    ok[_fins(merged, np.flatnonzero(suspect & ok))] = False
+    if ok.all() and not len(a):
+        return mesh, faces
     used, inverse = np.unique(merged[ok], return_inverse=True)
-    return Mesh(mesh.vertices[used], inverse.reshape(-1, 3).astype(np.int64), mesh.source[ok],
-                mesh.section[ok])
+    return (Mesh(mesh.vertices[used], inverse.reshape(-1, 3).astype(np.int64), mesh.source[ok],
+                 mesh.section[ok]), np.flatnonzero(suspect[ok]))
+
+
+def _fins(faces: np.ndarray, among: np.ndarray) -> np.ndarray:
+    """(k,) int64 faces of ``among`` that another of them covers back to back
+    (the same three vertices, the opposite orientation)."""
+    tri = faces[among]
+    key = np.sort(tri, axis=1)
+    order = np.lexsort(key.T[::-1])
+    key, tri, idx = key[order], tri[order], among[order]
+    same = np.flatnonzero((key[1:] == key[:-1]).all(axis=1))
+    # a cyclic shift of the same orientation keeps the sorted triple's parity
+    parity = lambda t: ((t[:, 0] < t[:, 1]).astype(int) + (t[:, 1] < t[:, 2])  # noqa: E731
+                        + (t[:, 2] < t[:, 0])) % 2
+    back = same[parity(tri[same]) != parity(tri[same + 1])]
+    return np.unique(np.concatenate([idx[back], idx[back + 1]]))

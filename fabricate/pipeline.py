@@ -34,10 +34,10 @@ MAX_CAPSULES = 60_000
 # Re-rolling the capsules whose faces came out self-intersecting (see solids.py).
 MAX_ATTEMPTS = 6
 ROLL_SEED = 20261215
-# Folds left by rounding are mended by merging vertices closer than this share of
-# the tolerance (mesh.collapse_near): 1 µm at 0.05 mm, then 4 µm.
-MEND_RADIUS = 0.02
-MEND_ROUNDS = 2
+# Defects left by rounding are mended by merging vertices closer than these shares
+# of the tolerance (mesh.collapse_near): first only fins go (radius 0: thin pockets
+# rounding closed, seen as non-manifold edges), then 1 µm at 0.05 mm, then 4 µm.
+MEND_RADII = (0.0, 0.02, 0.08)
 # Sections are simplified to this share of the tolerance, and kept only if pymeshlab
 # measures them within the whole tolerance of the exact section.
 SIMPLIFY_SHARE = 0.5
@@ -422,11 +422,14 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
             simple, deviation = _simplified(exact, tol.chord_error)
         bad_mesh, bad = None, None
         if copies > 1:
+            # Folds alone are left for the whole, where they are mended in place
+            # (measured: as often as not a section's only defect); open or pinched
+            # sections never gave a clean whole, so those are re-rolled here.
             sm = from_manifold(exact, id_to_source)
             sv = checks.measure(sm)
-            if not sv.clean:
+            if not sv.sound:
                 bad_mesh, bad = sm, sv
-            elif simple is not None and not checks.measure(from_manifold(simple)).clean:
+            elif simple is not None and not checks.measure(from_manifold(simple)).sound:
                 simple = None
         if bad is None:
             for one in ([simple] if simple is not None else []) + [exact]:
@@ -467,16 +470,16 @@ def _whole(one, copies: int, plan: _Plan, tol: Tolerances, id_to_source: dict[in
     mesh = from_manifold(solid, id_to_source, copies, info["rotation"])
     v = checks.measure(mesh)
     info["mended_faces"] = 0
-    for k in range(MEND_ROUNDS):
-        if not (v.self_intersecting_faces and v.watertight and not v.non_manifold_vertices):
+    for share in MEND_RADII:
+        if v.clean or v.boundary_edges or not v.bad_faces:
             break
-        # folds from rounding to float32: mend them in place (far cheaper than a union)
-        mended = collapse_near(mesh, np.asarray(v.bad_faces),
-                               MEND_RADIUS * 4.0 ** k * tol.chord_error)
-        mv = checks.measure(mended)
-        if not (mv.watertight and mv.self_intersecting_faces < v.self_intersecting_faces):
+        if share == 0.0 and not (v.non_manifold_edges or v.flipped_edges):
+            continue
+        mended, suspect = collapse_near(mesh, np.asarray(v.bad_faces), share * tol.chord_error)
+        mv = checks.measure(mended, near=suspect)
+        if mv.boundary_edges or mv.defects >= v.defects:
             break
-        info["mended_faces"] += v.self_intersecting_faces - mv.self_intersecting_faces
+        info["mended_faces"] += v.defects - mv.defects
         mesh, v = mended, mv
     return solid, info, mesh, v
 

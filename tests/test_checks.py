@@ -24,6 +24,18 @@ def test_missing_face_is_open():
     assert "3 open (boundary) edges" in v.problems()
 
 
+def test_a_face_turned_inside_out_is_found():
+    cube = trimesh.creation.box((10, 10, 10))
+    f = np.asarray(cube.faces, np.int64).copy()
+    f[0] = f[0, ::-1]
+    v = checks.measure(Mesh(np.asarray(cube.vertices, np.float64), f, np.full(12, -1, np.int64)))
+    # still closed and manifold to pymeshlab; its three edges now run the same way
+    # as in the neighbours
+    assert v.watertight and v.non_manifold_vertices == 0
+    assert v.flipped_edges == 3 and not v.ok
+    assert "3 edges between faces of opposite orientation" in v.problems()
+
+
 def test_two_bodies_are_not_one():
     a = trimesh.creation.box((1, 1, 1))
     b = trimesh.creation.box((1, 1, 1))
@@ -40,6 +52,42 @@ def test_intersecting_bodies_are_self_intersecting():
     assert v.self_intersecting_faces > 0 and not v.ok
 
 
+def test_a_limited_check_finds_the_crossings_around_its_faces():
+    # two balls overlapping: the faces along the crossing circle cross each other,
+    # and are far apart in the face order (one ball's faces come after the other's)
+    a = trimesh.creation.icosphere(subdivisions=2, radius=5.0)
+    b = trimesh.creation.icosphere(subdivisions=2, radius=5.0)
+    b.apply_translation((7.0, 0.0, 0.0))
+    mesh = mesh_of(trimesh.util.concatenate([a, b]))
+    whole = checks.measure(mesh)
+    crossing = np.asarray(whole.bad_faces)
+    assert whole.self_intersecting_faces > 0
+    one = crossing[:1]  # a face of the first ball; what it crosses is in the second
+    assert one[0] < len(a.faces) and (crossing >= len(a.faces)).any()
+    near = checks.measure(mesh, near=one)
+    found = set(near.bad_faces)
+    assert one[0] in found and found <= set(crossing.tolist())
+    assert any(f >= len(a.faces) for f in found)
+    # topology and volume are still the whole mesh's
+    assert (near.boundary_edges, near.bodies, near.volume_mm3) == \
+        (whole.boundary_edges, whole.bodies, whole.volume_mm3)
+    # faces with nothing in their box: no crossing found, though the mesh has some
+    far = np.flatnonzero(mesh.triangles[:, :, 0].max(axis=1) < -4.0)
+    assert len(far) and checks.measure(mesh, near=far).self_intersecting_faces == 0
+
+
+def test_meeting_boxes_holds_the_faces_and_what_touches_them():
+    cube = mesh_of(trimesh.creation.box((10, 10, 10)))
+    # a cube's face box meets the four sides around it at their edges, not the
+    # opposite side
+    got = checks.meeting_boxes(cube, np.array([0]))
+    t = cube.triangles
+    axis = int(np.flatnonzero(np.ptp(t[0], axis=0) == 0)[0])
+    opposite = np.flatnonzero(np.all(t[:, :, axis] == -t[0, 0, axis], axis=1))
+    assert len(got) == 10 and set(got.tolist()) == set(range(12)) - set(opposite.tolist())
+    assert len(checks.meeting_boxes(cube, np.zeros(0, dtype=np.int64))) == 0
+
+
 def test_enclosed_volume_matches_trimesh_and_sign():
     ball = trimesh.creation.icosphere(subdivisions=3, radius=7.0)
     ball.apply_translation((40.0, -3.0, 11.0))  # away from the origin: no cancellation help
@@ -47,3 +95,51 @@ def test_enclosed_volume_matches_trimesh_and_sign():
     ball.invert()
     v = checks.measure(mesh_of(ball))
     assert v.volume_mm3 < 0 and not v.ok
+
+
+def test_topology_agrees_with_trimesh():
+    # an implementation other than ours: trimesh's watertightness, winding and Euler number
+    torus = trimesh.creation.torus(major_radius=10.0, minor_radius=3.0)
+    two = trimesh.util.concatenate([trimesh.creation.icosphere(radius=2.0),
+                                    trimesh.creation.box((1, 1, 1)).apply_translation((9, 0, 0))])
+    for tm, genus in ((torus, 1), (two, 0), (trimesh.creation.box((3, 4, 5)), 0)):
+        t = checks.topology(mesh_of(tm))
+        assert tm.is_watertight and tm.is_winding_consistent
+        assert (t.boundary_edges, t.non_manifold_edges, t.flipped_edges) == (0, 0, 0)
+        assert t.bodies == len(tm.split(only_watertight=False))
+        assert 2 * (t.bodies - t.genus) == tm.euler_number and t.genus == genus
+
+
+def test_a_pinch_where_two_bodies_share_a_vertex():
+    a = trimesh.creation.box((2, 2, 2))
+    corner = np.argmax(a.vertices.sum(axis=1))  # (1, 1, 1)
+    b = a.copy()
+    b.apply_translation(a.vertices[corner] - b.vertices[np.argmin(b.vertices.sum(axis=1))])
+    both = trimesh.util.concatenate([a, b])
+    v = np.asarray(both.vertices, np.float64)
+    f = np.asarray(both.faces, np.int64)
+    _, inverse = np.unique(v, axis=0, return_inverse=True)  # weld the shared corner
+    keep, faces = np.unique(inverse.reshape(-1)[f], return_inverse=True)
+    mesh = Mesh(np.unique(v, axis=0)[keep], faces.reshape(-1, 3).astype(np.int64),
+                np.full(len(f), -1, np.int64))
+    t = checks.topology(mesh)
+    assert (t.boundary_edges, t.non_manifold_edges, t.flipped_edges) == (0, 0, 0)
+    assert t.non_manifold_vertices == 1 and t.bodies == 1 and t.genus == -1
+    # the faces around the shared corner, from both cubes
+    shared = np.flatnonzero(np.all(mesh.vertices == a.vertices[corner], axis=1))
+    around = np.flatnonzero((mesh.faces == shared[0]).any(axis=1))
+    assert len(shared) == 1 and list(t.bad_faces) == list(around)
+    assert (around < 12).any() and (around >= 12).any()
+    v = checks.measure(mesh)
+    assert not v.ok and "1 non-manifold vertices" in v.problems()
+
+
+def test_an_edge_of_three_faces_is_non_manifold():
+    cube = trimesh.creation.box((2, 2, 2))
+    v = np.vstack([cube.vertices, [[3.0, 3.0, 3.0]]])
+    f = np.asarray(cube.faces, np.int64)
+    a, b = f[0, 0], f[0, 1]
+    f = np.vstack([f, [[a, b, len(v) - 1]]])  # a fin on the edge a-b
+    t = checks.topology(Mesh(v.astype(np.float64), f, np.full(len(f), -1, np.int64)))
+    assert t.non_manifold_edges == 1 and t.boundary_edges == 2 and t.genus == -1
+    assert {0, len(f) - 1} <= set(t.bad_faces.tolist())

@@ -24,9 +24,14 @@ def test_a_rounding_fold_is_flagged_and_mended():
     mesh, faces = folded_ball()
     v = checks.measure(mesh)
     assert v.watertight and v.self_intersecting_faces > 0
-    mended = collapse_near(mesh, np.asarray(v.bad_faces), 1e-3)
+    mended, suspect = collapse_near(mesh, np.asarray(v.bad_faces), 1e-3)
     m = checks.measure(mended)
     assert m.ok and len(mended.faces) == faces
+    # the faces it reports as moved are where the fold was, and a check limited to
+    # them agrees with the whole check
+    assert 0 < len(suspect) < 20
+    assert checks.measure(mended, near=suspect) == m
+    assert checks.measure(mesh, near=np.asarray(v.bad_faces)) == v
     # only the fold's vertex went: every other vertex is where it was
     assert len(mended.vertices) == len(mesh.vertices) - 1
 
@@ -34,5 +39,5 @@ def test_a_rounding_fold_is_flagged_and_mended():
 def test_nothing_near_enough_leaves_the_mesh_alone():
     mesh, _ = folded_ball()
     v = checks.measure(mesh)
-    same = collapse_near(mesh, np.asarray(v.bad_faces), 1e-5)
-    assert same is mesh
+    same, suspect = collapse_near(mesh, np.asarray(v.bad_faces), 1e-5)
+    assert same is mesh and list(suspect) == list(v.bad_faces)
