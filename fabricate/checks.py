@@ -3,6 +3,8 @@ self-intersections (pymeshlab, an implementation independent of ours)."""
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -85,7 +87,7 @@ def measure(mesh: Mesh, near: np.ndarray | None = None) -> Verification:
     if len(mesh.faces) == 0:
         return Verification(0, 0, 0, 0, 0, 0, 0.0, 0, 0, ())
     topo = topology(mesh)
-    crossing = _crossing(mesh, pymeshlab.MeshSet(), near)
+    crossing = _crossing(mesh, near)
     closed = topo.boundary_edges == 0 and topo.non_manifold_edges == 0
     return Verification(
         triangles=len(mesh.faces),
@@ -130,10 +132,11 @@ def topology(mesh: Mesh) -> Topology:
     edges on a mesh with 5 edges of four faces).
 
     Corner c = 3 i + k of face i runs the directed edge f[i, k] -> f[i, k + 1].
-    Around a vertex v of a closed, oriented mesh, the corner whose edge leaves v
-    for the vertex before v in its face continues the fan through the shared
-    edge; following that step from every corner splits the corners into cycles,
-    one per fan, and a vertex with more than one fan is a pinch.
+    Around a vertex v of a closed, oriented mesh, the corner leaving v continues,
+    across the edge that comes into v in its face, to the corner on the other side
+    of that edge, which leaves v too; following that step from every corner splits
+    the corners into cycles, one per fan, and a vertex with more than one fan is a
+    pinch.
     """
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
@@ -146,24 +149,29 @@ def topology(mesh: Mesh) -> Topology:
     u = undirected[order]
     first = np.flatnonzero(np.r_[True, u[1:] != u[:-1]])
     per_edge = np.diff(np.r_[first, nc])
-    odd = np.repeat((per_edge == 1) | (per_edge > 2), per_edge)
-    directed = tail * nv + head
-    d_order = np.argsort(directed, kind="stable")
-    d = directed[d_order]
-    same = np.flatnonzero(d[1:] == d[:-1])
-    bad = [order[odd] // 3, d_order[same] // 3, d_order[same + 1] // 3]
     boundary, non_manifold = int(np.sum(per_edge == 1)), int(np.sum(per_edge > 2))
-    used = np.unique(tail)
+    bad = [order[np.repeat((per_edge == 1) | (per_edge > 2), per_edge)] // 3]
+    if boundary == 0 and non_manifold == 0:
+        a, b = order[0::2], order[1::2]  # the two corners along each edge
+        twin = np.empty(nc, dtype=np.int64)
+        twin[a], twin[b] = b, a
+        same = tail[a] == tail[b]
+        flipped = int(np.count_nonzero(same))
+        bad.append(np.concatenate([a[same], b[same]]) // 3)
+    else:
+        directed = np.sort(tail * nv + head)
+        flipped = int(np.count_nonzero(directed[1:] == directed[:-1]))
+        twin = None
+    used = np.bincount(tail, minlength=nv) > 0
     _, part = connected_components(
         coo_matrix((np.ones(nc, dtype=np.int8), (tail, head)), shape=(nv, nv)), directed=False)
-    bodies = int(len(np.unique(part[used])))
+    bodies = int(np.count_nonzero(np.bincount(part[used])))
     pinched, genus = 0, -1
-    if boundary == 0 and non_manifold == 0 and len(same) == 0:
-        before = f[:, [2, 0, 1]].reshape(-1)
-        step = d_order[np.searchsorted(d, tail * nv + before)]
+    if twin is not None and flipped == 0:
+        into = (np.arange(nc) // 3) * 3 + (np.arange(nc) + 2) % 3  # the corner before c
         n_fans, fan = connected_components(
-            coo_matrix((np.ones(nc, dtype=np.int8), (np.arange(nc), step)), shape=(nc, nc)),
-            directed=False)
+            coo_matrix((np.ones(nc, dtype=np.int8), (np.arange(nc), twin[into])),
+                       shape=(nc, nc)), directed=False)
         fan_vertex = np.zeros(n_fans, dtype=np.int64)
         fan_vertex[fan] = tail
         fans = np.bincount(fan_vertex, minlength=nv)
@@ -172,26 +180,44 @@ def topology(mesh: Mesh) -> Topology:
         bad.append(np.flatnonzero(np.isin(f, pinch).any(axis=1)))
         if not pinched:
             # Euler's formula for closed orientable surfaces: V - E + F = 2 (C - g)
-            genus = bodies - (len(used) - len(first) + len(f)) // 2
-    return Topology(boundary, non_manifold, len(same), pinched, bodies, genus,
+            genus = bodies - (int(np.count_nonzero(used)) - len(first) + len(f)) // 2
+    return Topology(boundary, non_manifold, flipped, pinched, bodies, genus,
                     np.unique(np.concatenate(bad)))
 
 
-def _crossing(mesh: Mesh, ms: pymeshlab.MeshSet, near: np.ndarray | None) -> np.ndarray:
-    """(c,) int64 faces that cross another face (all of them, or among ``near``'s region)."""
-    if near is None:
-        ms.add_mesh(pymeshlab.Mesh(vertex_matrix=mesh.vertices,
-                                   face_matrix=mesh.faces.astype(np.int32)))
-        ms.compute_selection_by_self_intersections_per_face()
-        return np.flatnonzero(ms.current_mesh().face_selection_array())
-    region = meeting_boxes(mesh, np.asarray(near, dtype=np.int64))
-    if not len(region):
-        return region
-    used, inverse = np.unique(mesh.faces[region], return_inverse=True)
-    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=mesh.vertices[used],
-                               face_matrix=inverse.reshape(-1, 3).astype(np.int32)))
+# Below this many faces one pymeshlab call is as fast as splitting the work.
+PARALLEL_FACES = 100_000
+
+
+def _crossing(mesh: Mesh, near: np.ndarray | None) -> np.ndarray:
+    """(c,) int64 sorted faces that cross another (all faces, or ``near``'s region)."""
+    if near is not None:
+        return _crossing_among(mesh, meeting_boxes(mesh, np.asarray(near, dtype=np.int64)))
+    workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+    if workers < 2 or len(mesh.faces) < PARALLEL_FACES:
+        return _crossing_among(mesh, np.arange(len(mesh.faces)))
+    # pymeshlab lets go of the GIL, so slabs across x are tested in parallel. Two
+    # faces cross at some point p; the slab holding p holds both, as each face
+    # reaches from its lowest x to its highest.
+    t = mesh.triangles[:, :, 0]
+    lo, hi = t.min(axis=1), t.max(axis=1)
+    cut = np.quantile((lo + hi) / 2.0, np.linspace(0.0, 1.0, workers + 1))
+    cut[0], cut[-1] = -np.inf, np.inf
+    slabs = [np.flatnonzero((lo <= cut[j + 1]) & (hi >= cut[j])) for j in range(workers)]
+    with ThreadPoolExecutor(workers) as pool:
+        found = list(pool.map(lambda slab: _crossing_among(mesh, slab), slabs))
+    return np.unique(np.concatenate(found))
+
+
+def _crossing_among(mesh: Mesh, faces: np.ndarray) -> np.ndarray:
+    """(c,) int64 sorted faces of ``faces`` that cross another of them."""
+    if not len(faces):
+        return faces
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=mesh.vertices,
+                               face_matrix=mesh.faces[faces].astype(np.int32)))
     ms.compute_selection_by_self_intersections_per_face()
-    return region[np.flatnonzero(ms.current_mesh().face_selection_array())]
+    return faces[np.flatnonzero(ms.current_mesh().face_selection_array())]
 
 
 def meeting_boxes(mesh: Mesh, faces: np.ndarray) -> np.ndarray:

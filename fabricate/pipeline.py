@@ -362,14 +362,23 @@ class _Plan:
     overlap: float
 
 
-def _finish(exact, plan: _Plan, build_volume) -> tuple[Any, dict[str, Any]]:
+def _finish(exact, plan: _Plan, build_volume,
+            trimmed: float | None = None) -> tuple[Any, dict[str, Any]]:
+    """Islands, orientation, base and placement of the exact union; ``trimmed``: the
+    height at which its sections were already cut flat (see :func:`_section_trim`)."""
     solid, dropped, dropped_volume = finish.islands(exact, plan.islands)
     orientation = (0, 0)
-    if plan.orient:
-        solid, orientation = finish.orient(solid, plan.max_overhang, plan.near_bed)
-    base = finish.choose_base(solid, plan.base, plan.cut)
-    solid, ops = finish.apply_base(solid, base, plan.cut, plan.plinth_height, plan.overlap,
-                                   build_volume)
+    if trimmed is not None:
+        base = "flat"
+        solid, ops = finish.apply_base(solid, "none", plan.cut, plan.plinth_height,
+                                       plan.overlap, build_volume)
+        ops.insert(0, ("trim", trimmed))
+    else:
+        if plan.orient:
+            solid, orientation = finish.orient(solid, plan.max_overhang, plan.near_bed)
+        base = finish.choose_base(solid, plan.base, plan.cut)
+        solid, ops = finish.apply_base(solid, base, plan.cut, plan.plinth_height, plan.overlap,
+                                       build_volume)
     if orientation != (0, 0):
         ops.insert(0, ("rotate", (float(orientation[0]), float(orientation[1]), 0.0)))
     info = {"base": base, "orientation": orientation, "dropped": dropped,
@@ -466,7 +475,10 @@ def _simplified(exact, tolerance: float):
 def _whole(one, copies: int, plan: _Plan, tol: Tolerances, id_to_source: dict[int, int]):
     """Rotate ``one`` section into place, finish, and verify the mesh as written,
     mending rounding folds in place. Returns (manifold, info, mesh, verification)."""
-    solid, info = _finish(union.around(one, copies), plan, tol.build_volume)
+    cut = _section_trim(one, copies, plan)
+    if cut is not None:
+        one = one.trim_by_plane((0.0, 0.0, 1.0), cut)
+    solid, info = _finish(union.around(one, copies), plan, tol.build_volume, trimmed=cut)
     mesh = from_manifold(solid, id_to_source, copies, info["rotation"])
     v = checks.measure(mesh)
     info["mended_faces"] = 0
@@ -482,6 +494,25 @@ def _whole(one, copies: int, plan: _Plan, tol: Tolerances, id_to_source: dict[in
         info["mended_faces"] += v.defects - mv.defects
         mesh, v = mended, mv
     return solid, info, mesh, v
+
+
+def _section_trim(one, copies: int, plan: _Plan) -> float | None:
+    """The height to cut each section flat at before rotating it into place, or None.
+
+    A flat base is a cut parallel to the bed, and the copies turn about the bed's
+    normal: cutting each section is cutting the whole ((A ∪ B) ∩ H = (A ∩ H) ∪
+    (B ∩ H)) at a sixth of the cost for six copies, and leaves less to union. Only
+    where the base is known to be flat without the whole: no orientation search, and
+    ``auto`` only for a section lying flat by :func:`finish.choose_base`'s rule (the
+    whole has the same height and is at least as wide).
+    """
+    if copies < 2 or plan.orient or plan.base not in ("flat", "auto"):
+        return None
+    box = np.asarray(one.bounding_box(), dtype=np.float64)
+    size = box[3:] - box[:3]
+    if plan.base == "auto" and not size[2] <= 0.25 * max(size[0], size[1]):
+        return None
+    return float(box[2] + plan.cut)
 
 
 def _prepare_out_dir(out_dir: Path) -> Path:

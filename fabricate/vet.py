@@ -7,7 +7,6 @@ from typing import Any
 
 import lib3mf
 import numpy as np
-import trimesh
 
 from . import analysis, checks
 from .errors import FabricateError
@@ -23,6 +22,8 @@ def load_mesh(path: Path) -> Mesh:
     suffix = path.suffix.lower()
     try:
         if suffix == ".stl":
+            import trimesh  # only here: importing it (networkx and all) took 0.2 s of every build
+
             tm = trimesh.load(path, file_type="stl", process=False)
             verts, faces = np.asarray(tm.vertices), np.asarray(tm.faces)
         elif suffix == ".3mf":

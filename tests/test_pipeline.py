@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import trimesh
@@ -75,3 +77,31 @@ def test_detail_below_the_tolerance_costs_nothing(tmp_path):
     assert stl.is_watertight and stl.is_volume and len(stl.split(only_watertight=False)) == 1
     # within the tolerance of n = 5's solid, which lacks only those twigs
     assert r["volume_mm3"] == pytest.approx(five.report["volume_mm3"], rel=0.05)
+
+
+def test_sections_cut_flat_before_rotation_give_the_whole_cut_flat(tmp_path):
+    # With symmetry and no orientation search the flat base is cut on each section
+    # before the copies are placed; with --orient the whole is cut. Same solid.
+    s = spec.loads('name = "f"\n' + paper_flower(2, 30.0, 0.8, copies=6))
+    fast = pipeline.build(s, MK4, tmp_path / "fast").report
+    whole = pipeline.build(s, MK4, tmp_path / "whole", orient=True).report
+    assert fast["base"] == whole["base"] == "flat" and whole["orientation_deg"] == [0, 0]
+    assert fast["volume_mm3"] == pytest.approx(whole["volume_mm3"], rel=1e-6)
+    assert fast["base_contact_mm2"] == pytest.approx(whole["base_contact_mm2"], rel=1e-6)
+    a = trimesh.load(tmp_path / "fast" / "f.stl")
+    b = trimesh.load(tmp_path / "whole" / "f.stl")
+    assert np.allclose(a.bounds, b.bounds, atol=1e-5) and a.is_watertight and b.is_watertight
+
+
+def test_sections_are_cut_only_where_the_base_is_known_flat():
+    import manifold3d as m3d
+    flat = m3d.Manifold.cube((10.0, 10.0, 1.0))
+    tall = m3d.Manifold.cube((10.0, 10.0, 8.0))
+    plan = pipeline._Plan(islands="error", base="auto", orient=False, max_overhang=45.0,
+                          near_bed=0.4, cut=0.2, plinth_height=2.0, overlap=0.45)
+    assert pipeline._section_trim(flat, 6, plan) == pytest.approx(0.2)
+    assert pipeline._section_trim(tall, 6, plan) is None  # auto might choose a plinth
+    assert pipeline._section_trim(flat, 1, plan) is None  # nothing to save
+    for other in ({"orient": True}, {"base": "plinth"}, {"base": "none"}):
+        assert pipeline._section_trim(flat, 6, replace(plan, **other)) is None
+    assert pipeline._section_trim(tall, 6, replace(plan, base="flat")) == pytest.approx(0.2)
