@@ -84,7 +84,11 @@ def from_manifold(solid: m3d.Manifold, id_to_source: dict[int, int] | None = Non
     rotation applied to the whole solid since. Triangles that welding collapses to
     zero area are dropped, as STL readers do.
     """
-    mm = solid.to_mesh64()
+    # Slivers thinner than the grid fold or pinch when rounded to it: let manifold3d
+    # collapse them first (it keeps the solid manifold and the original IDs; the
+    # surface moves by about the grid step). Measured on the flower n = 6: 34
+    # non-manifold edges and 114 crossing faces -> 36 crossing faces, all mendable.
+    mm = solid.simplify(GRID).to_mesh64()
     verts = (np.round(np.asarray(mm.vert_properties, dtype=np.float64)[:, :3] / GRID)
              * GRID).astype(np.float32)
     faces = np.asarray(mm.tri_verts, dtype=np.int64).reshape(-1, 3)

@@ -35,9 +35,10 @@ MAX_CAPSULES = 60_000
 MAX_ATTEMPTS = 6
 ROLL_SEED = 20261215
 # Defects left by rounding are mended by merging vertices closer than these shares
-# of the tolerance (mesh.collapse_near): first only fins go (radius 0: thin pockets
-# rounding closed, seen as non-manifold edges), then 1 µm at 0.05 mm, then 4 µm.
-MEND_RADII = (0.0, 0.02, 0.08)
+# of the tolerance (mesh.collapse_near): radius 0 removes only fins (thin pockets
+# rounded shut, seen as non-manifold edges), then 1 µm at 0.05 mm, fins again (a
+# merge can close a pocket), 4 µm.
+MEND_RADII = (0.0, 0.02, 0.0, 0.08)
 # Sections are simplified to this share of the tolerance, and kept only if pymeshlab
 # measures them within the whole tolerance of the exact section.
 SIMPLIFY_SHARE = 0.5
@@ -431,15 +432,17 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
             simple, deviation = _simplified(exact, tol.chord_error)
         bad_mesh, bad = None, None
         if copies > 1:
-            # Folds alone are left for the whole, where they are mended in place
-            # (measured: as often as not a section's only defect); open or pinched
-            # sections never gave a clean whole, so those are re-rolled here.
+            # A section whose defects mend in place goes on: the whole is mended
+            # the same way (its unrotated copy is this very mesh). One that does not
+            # is re-rolled here, at a fraction of the cost of the whole.
             sm = from_manifold(exact, id_to_source)
-            sv = checks.measure(sm)
-            if not sv.sound:
+            sm, sv, _ = _mend(sm, checks.measure(sm), tol)
+            if not sv.clean:
                 bad_mesh, bad = sm, sv
-            elif simple is not None and not checks.measure(from_manifold(simple)).sound:
-                simple = None
+            elif simple is not None:
+                sim = from_manifold(simple)
+                if not _mend(sim, checks.measure(sim), tol)[1].clean:
+                    simple = None
         if bad is None:
             for one in ([simple] if simple is not None else []) + [exact]:
                 solid, info, mesh, v = _whole(one, copies, plan, tol, id_to_source)
@@ -480,20 +483,29 @@ def _whole(one, copies: int, plan: _Plan, tol: Tolerances, id_to_source: dict[in
         one = one.trim_by_plane((0.0, 0.0, 1.0), cut)
     solid, info = _finish(union.around(one, copies), plan, tol.build_volume, trimmed=cut)
     mesh = from_manifold(solid, id_to_source, copies, info["rotation"])
-    v = checks.measure(mesh)
-    info["mended_faces"] = 0
+    mesh, v, info["mended_faces"] = _mend(mesh, checks.measure(mesh), tol)
+    return solid, info, mesh, v
+
+
+def _mend(mesh: Mesh, v: checks.Verification, tol: Tolerances
+          ) -> tuple[Mesh, checks.Verification, int]:
+    """Mend what rounding to the grid left (fins, pinches, folds) in place, far
+    cheaper than another union: vertices merged within MEND_RADII, each step kept
+    only if it leaves fewer defects and no opening. Returns the mesh, its
+    verification and how many defects went."""
+    mended = 0
     for share in MEND_RADII:
         if v.clean or v.boundary_edges or not v.bad_faces:
             break
         if share == 0.0 and not (v.non_manifold_edges or v.flipped_edges):
             continue
-        mended, suspect = collapse_near(mesh, np.asarray(v.bad_faces), share * tol.chord_error)
-        mv = checks.measure(mended, near=suspect)
+        m, suspect = collapse_near(mesh, np.asarray(v.bad_faces), share * tol.chord_error)
+        mv = checks.measure(m, near=suspect)
         if mv.boundary_edges or mv.defects >= v.defects:
-            break
-        info["mended_faces"] += v.defects - mv.defects
-        mesh, v = mended, mv
-    return solid, info, mesh, v
+            continue
+        mended += v.defects - mv.defects
+        mesh, v = m, mv
+    return mesh, v, mended
 
 
 def _section_trim(one, copies: int, plan: _Plan) -> float | None:

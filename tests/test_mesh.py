@@ -2,7 +2,7 @@ import numpy as np
 import trimesh
 
 from fabricate import checks
-from fabricate.mesh import GRID, collapse_near, weld
+from fabricate.mesh import GRID, Mesh, collapse_near, weld
 
 
 def folded_ball():
@@ -41,3 +41,22 @@ def test_nothing_near_enough_leaves_the_mesh_alone():
     v = checks.measure(mesh)
     same, suspect = collapse_near(mesh, np.asarray(v.bad_faces), 1e-5)
     assert same is mesh and list(suspect) == list(v.bad_faces)
+
+
+def test_a_fin_is_removed():
+    # a pocket rounded shut leaves two faces back to back on the same three vertices,
+    # hanging off an edge of the solid: that edge has four faces
+    cube = trimesh.creation.box((4, 4, 4))
+    v = np.vstack([cube.vertices, [[0.0, 0.0, 9.0]]])
+    f = np.asarray(cube.faces, dtype=np.int64)
+    a, b = f[0, 0], f[0, 1]
+    q = len(v) - 1
+    f = np.vstack([f, [[a, b, q], [b, a, q]]])
+    mesh = Mesh(v.astype(np.float64), f, np.full(len(f), -1, np.int64))
+    before = checks.measure(mesh)
+    assert before.non_manifold_edges == 1 and before.boundary_edges == 0 and not before.ok
+    mended, suspect = collapse_near(mesh, np.asarray(before.bad_faces), 0.0)
+    after = checks.measure(mended, near=suspect)
+    assert after.ok and len(mended.faces) == 12 and len(mended.vertices) == 8
+    assert after == checks.measure(mended)
+    assert abs(after.volume_mm3 - 64.0) < 1e-9
