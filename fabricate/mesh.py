@@ -75,20 +75,18 @@ GRID = 2.0 ** -16
 
 
 def from_manifold(solid: m3d.Manifold, id_to_source: dict[int, int] | None = None,
-                  copies: int = 1, frame: np.ndarray | None = None) -> Mesh:
+                  copies: int = 1, frame: np.ndarray | None = None,
+                  collapse: bool = True) -> Mesh:
     """The mesh a file reader will see: snapped float32 positions, equal positions welded.
 
     ``id_to_source`` maps manifold original IDs to segment indices. Each triangle's
     section is read from the rotation manifold3d recorded for its run (the copies of
     one section share IDs but not transforms), after undoing ``frame`` (3, 3), the
     rotation applied to the whole solid since. Triangles that welding collapses to
-    zero area are dropped, as STL readers do.
+    zero area are dropped, as STL readers do. ``collapse=False``: the solid has been
+    through :func:`collapse_slivers` already.
     """
-    # Slivers thinner than the grid fold or pinch when rounded to it: let manifold3d
-    # collapse them first (it keeps the solid manifold and the original IDs; the
-    # surface moves by about the grid step). Measured on the flower n = 6: 34
-    # non-manifold edges and 114 crossing faces -> 36 crossing faces, all mendable.
-    mm = solid.simplify(GRID).to_mesh64()
+    mm = (collapse_slivers(solid) if collapse else solid).to_mesh64()
     verts = (np.round(np.asarray(mm.vert_properties, dtype=np.float64)[:, :3] / GRID)
              * GRID).astype(np.float32)
     faces = np.asarray(mm.tri_verts, dtype=np.int64).reshape(-1, 3)
@@ -110,6 +108,16 @@ def from_manifold(solid: m3d.Manifold, id_to_source: dict[int, int] | None = Non
     return weld(verts, faces, source, section)
 
 
+def collapse_slivers(solid: m3d.Manifold) -> m3d.Manifold:
+    """``solid`` without slivers thinner than the grid, which fold or pinch when rounded to it.
+
+    manifold3d's simplify keeps the solid manifold and the original IDs, and moves
+    the surface by about the grid step. Measured on the flower n = 6: 34 non-manifold
+    edges and 114 crossing faces after rounding -> 36 crossing faces, all mendable.
+    """
+    return solid.simplify(GRID)
+
+
 def weld(verts: np.ndarray, faces: np.ndarray, source: np.ndarray | None = None,
          section: np.ndarray | None = None) -> Mesh:
     """Merge equal float32 positions, as STL readers do, and drop the faces that collapse.
@@ -119,13 +127,36 @@ def weld(verts: np.ndarray, faces: np.ndarray, source: np.ndarray | None = None,
     f = len(faces)
     source = np.full(f, -1, dtype=np.int64) if source is None else source
     section = np.zeros(f, dtype=np.int64) if section is None else section
-    uniq, inverse = np.unique(np.asarray(verts, dtype=np.float32), axis=0, return_inverse=True)
-    faces = inverse.reshape(-1)[np.asarray(faces, dtype=np.int64)]
+    verts = np.asarray(verts, dtype=np.float32) + np.float32(0.0)  # -0.0 is 0.0
+    first = _first_equal(verts)
+    faces = first[np.asarray(faces, dtype=np.int64)]
     keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])
-    faces, source, section = faces[keep], source[keep], section[keep]
-    used, faces = np.unique(faces, return_inverse=True)
-    return Mesh(uniq[used].astype(np.float64), faces.reshape(-1, 3).astype(np.int64), source,
-                section)
+    used, faces = _compact(faces[keep], len(verts))
+    return Mesh(verts[used].astype(np.float64), faces, source[keep], section[keep])
+
+
+def _first_equal(verts: np.ndarray) -> np.ndarray:
+    """(v,) int64: for each position of (v, 3) float32, the first vertex at the same one.
+
+    Positions are grouped by a hash of their bits (numpy's unique on one integer
+    is hash-based, ten times faster than on rows), and the grouping verified.
+    """
+    bits = verts.view(np.uint32).astype(np.uint64)
+    key = bits[:, 0] * np.uint64(0x9E3779B97F4A7C15) ^ bits[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F) \
+        ^ bits[:, 2] * np.uint64(0x165667B19E3779F9)
+    _, index, inverse = np.unique(key, return_index=True, return_inverse=True)
+    first = index[inverse.reshape(-1)].astype(np.int64)
+    if not np.array_equal(verts[first], verts):  # a hash collision: group exactly
+        _, index, inverse = np.unique(verts, axis=0, return_index=True, return_inverse=True)
+        first = index[inverse.reshape(-1)].astype(np.int64)
+    return first
+
+
+def _compact(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
+    """The vertices ``faces`` (f, 3) use, sorted, and the faces renumbered to them."""
+    used = np.bincount(faces.reshape(-1), minlength=n_vertices) > 0
+    number = np.cumsum(used) - 1
+    return np.flatnonzero(used), number[faces].astype(np.int64)
 
 
 def collapse_near(mesh: Mesh, faces: np.ndarray, radius: float) -> tuple[Mesh, np.ndarray]:
@@ -167,9 +198,9 @@ def collapse_near(mesh: Mesh, faces: np.ndarray, radius: float) -> tuple[Mesh, n
     ok[_fins(merged, np.flatnonzero(suspect & ok))] = False
     if ok.all() and not len(a):
         return mesh, faces
-    used, inverse = np.unique(merged[ok], return_inverse=True)
-    return (Mesh(mesh.vertices[used], inverse.reshape(-1, 3).astype(np.int64), mesh.source[ok],
-                 mesh.section[ok]), np.flatnonzero(suspect[ok]))
+    used, faces_ok = _compact(merged[ok], nv)
+    return (Mesh(mesh.vertices[used], faces_ok, mesh.source[ok], mesh.section[ok]),
+            np.flatnonzero(suspect[ok]))
 
 
 def _fins(faces: np.ndarray, among: np.ndarray) -> np.ndarray:

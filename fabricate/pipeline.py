@@ -19,7 +19,7 @@ import numpy as np
 from . import (__version__, analysis, checks, colors, export, finish, lsystem, materials,
                preview, reduce, report, solids, turtle, union)
 from .errors import FabricateError, GeometryError, SpecError
-from .mesh import Mesh, collapse_near, from_manifold
+from .mesh import Mesh, collapse_near, collapse_slivers, from_manifold
 from .profiles import Profile, Tolerances
 from .segments import Polygons, Segments, radial_copies, radial_polygons
 from .spec import MAX_ITERATIONS, Spec
@@ -427,6 +427,10 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
         for k, p in enumerate(plate_parts):
             id_to_source[p.original_id()] = len(parts) + k
         exact = union.section(parts + plate_parts)
+        if copies > 1:
+            # once, on the section: its rotated copies gained no slivers in the
+            # whole (measured on the flower n = 6: 30 crossing faces either way)
+            exact = collapse_slivers(exact)
         simple, deviation = None, 0.0
         if simplify and attempt < MAX_ATTEMPTS:
             simple, deviation = _simplified(exact, tol.chord_error)
@@ -435,12 +439,12 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
             # A section whose defects mend in place goes on: the whole is mended
             # the same way (its unrotated copy is this very mesh). One that does not
             # is re-rolled here, at a fraction of the cost of the whole.
-            sm = from_manifold(exact, id_to_source)
+            sm = from_manifold(exact, id_to_source, collapse=False)
             sm, sv, _ = _mend(sm, checks.measure(sm), tol)
             if not sv.clean:
                 bad_mesh, bad = sm, sv
             elif simple is not None:
-                sim = from_manifold(simple)
+                sim = from_manifold(simple, collapse=False)
                 if not _mend(sim, checks.measure(sim), tol)[1].clean:
                     simple = None
         if bad is None:
@@ -471,7 +475,8 @@ def _simplified(exact, tolerance: float):
     simple = finish.simplify(exact, SIMPLIFY_SHARE * tolerance)
     if simple.num_tri() > (1.0 - SIMPLIFY_GAIN) * exact.num_tri():
         return None, 0.0
-    deviation = _deviation(from_manifold(exact), from_manifold(simple))
+    deviation = _deviation(from_manifold(exact, collapse=False),
+                           from_manifold(simple, collapse=False))
     return (simple, deviation) if deviation <= tolerance else (None, 0.0)
 
 
@@ -480,9 +485,9 @@ def _whole(one, copies: int, plan: _Plan, tol: Tolerances, id_to_source: dict[in
     mending rounding folds in place. Returns (manifold, info, mesh, verification)."""
     cut = _section_trim(one, copies, plan)
     if cut is not None:
-        one = one.trim_by_plane((0.0, 0.0, 1.0), cut)
+        one = collapse_slivers(one.trim_by_plane((0.0, 0.0, 1.0), cut))
     solid, info = _finish(union.around(one, copies), plan, tol.build_volume, trimmed=cut)
-    mesh = from_manifold(solid, id_to_source, copies, info["rotation"])
+    mesh = from_manifold(solid, id_to_source, copies, info["rotation"], collapse=copies == 1)
     mesh, v, info["mended_faces"] = _mend(mesh, checks.measure(mesh), tol)
     return solid, info, mesh, v
 

@@ -60,3 +60,17 @@ def test_a_fin_is_removed():
     assert after.ok and len(mended.faces) == 12 and len(mended.vertices) == 8
     assert after == checks.measure(mended)
     assert abs(after.volume_mm3 - 64.0) < 1e-9
+
+
+def test_weld_merges_equal_positions_only():
+    # two tetrahedra written face by face, as an STL holds them; one corner at -0.0
+    tet = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=np.float32)
+    f = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    soup = np.concatenate([tet[f].reshape(-1, 3), (tet[f] + 5).reshape(-1, 3)])
+    soup[0] = (-0.0, 0.0, -0.0)
+    mesh = weld(soup, np.arange(len(soup)).reshape(-1, 3))
+    assert len(mesh.vertices) == 8 and len(mesh.faces) == 8
+    assert checks.measure(mesh).bodies == 2 and checks.measure(mesh).watertight
+    # the same faces with the positions stored in another order: the same triangles
+    again = weld(soup[::-1].copy(), (len(soup) - 1 - np.arange(len(soup))).reshape(-1, 3))
+    assert np.array_equal(again.triangles, mesh.triangles)
