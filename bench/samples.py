@@ -59,7 +59,7 @@ def main() -> None:
                 tm = trimesh.load(stl)
                 row.update(n=rep["iterations"], segments=rep["segments"],
                            capsules=rep["capsules"], triangles=rep["triangles"],
-                           attempts=rep["union_attempts"], mended=rep["folds_mended"],
+                           attempts=rep["union_attempts"], mended=rep["defects_mended"],
                            trimesh_ok=bool(tm.is_watertight and tm.is_winding_consistent
                                            and len(tm.split(only_watertight=False)) == 1))
                 if slicer:
@@ -76,7 +76,7 @@ def main() -> None:
                 row["error"] = tail
             rows.append(row)
             print(json.dumps(row), flush=True)
-    lines = ["| sample | n | segments | capsules | triangles | union attempts | folds mended "
+    lines = ["| sample | n | segments | capsules | triangles | union attempts | defects mended "
              "| wall s | peak MB | trimesh closed, 1 body | PrusaSlicer manifold |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:

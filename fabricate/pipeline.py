@@ -191,9 +191,9 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
                  cut=min(profile.layer_height, profile.min_feature / 2.0),
                  plinth_height=max(2.0, 10 * profile.layer_height), overlap=profile.min_feature)
     with stage("union"):
-        solid, mesh, verification, attempts, simplified, info = _solidify_verified(
+        _, mesh, verification, attempts, simplified, info = _solidify_verified(
             reduced, plan_r.sides, poly, spec.copies, tol, PLATE_FEATURES * 2.0 * tol.min_radius,
-            plan, simplify=not multi_material)
+            plan, simplify=not multi_material, keep_solid=multi_material)
     size = mesh.bounds()[1] - mesh.bounds()[0]
     finish.check_fits(size, tol.build_volume, profile.name)
     with stage("analysis"):
@@ -261,7 +261,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         "self_intersecting_faces": verification.self_intersecting_faces,
         "simplified": simplified,
         "union_attempts": attempts,
-        "folds_mended": info["mended_faces"],
+        "defects_mended": info["mended_faces"],
         "spec_sha256": hashlib.sha256(spec.source.encode("utf-8")).hexdigest(),
         "seconds": {},
     }
@@ -405,15 +405,18 @@ def _deviation(exact: Mesh, simplified: Mesh) -> float:
 
 
 def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies: int,
-                       tol: Tolerances, thickness: float, plan: _Plan, simplify: bool = True):
+                       tol: Tolerances, thickness: float, plan: _Plan, simplify: bool = True,
+                       keep_solid: bool = True):
     """Union, simplify, finish (islands, orientation, base), place and verify; mend
-    folds left by rounding, re-roll capsules that produced other bad faces.
+    what rounding left (:func:`_mend`), re-roll the capsules of defects that stay.
 
-    With symmetry the section is verified on its own before it is rotated into
-    place: most bad unions show there already, at a sixth of the cost of the whole.
+    With symmetry the section is verified (and mended) on its own before it is
+    rotated into place: a section that does not mend is re-rolled at a sixth of the
+    cost of the whole.
     The section is simplified before the rotation, and the simplified one used only
     where it pays (SIMPLIFY_GAIN), stays within the tolerance and verifies.
-    Returns (manifold, mesh, verification, attempts, simplified, info);
+    Returns (manifold or None without ``keep_solid``, mesh, verification, attempts,
+    simplified, info);
     ``info["deviation"]`` is the Hausdorff distance (mm) of the simplified section
     from the exact one.
     """
@@ -449,7 +452,7 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
                     simple = None
         if bad is None:
             for one in ([simple] if simple is not None else []) + [exact]:
-                solid, info, mesh, v = _whole(one, copies, plan, tol, id_to_source)
+                solid, info, mesh, v = _whole(one, copies, plan, tol, id_to_source, keep_solid)
                 if v.ok:
                     info["parts"] = parts + plate_parts
                     info["plate_owner"] = np.asarray(plate_owner, dtype=np.int64)
@@ -480,14 +483,19 @@ def _simplified(exact, tolerance: float):
     return (simple, deviation) if deviation <= tolerance else (None, 0.0)
 
 
-def _whole(one, copies: int, plan: _Plan, tol: Tolerances, id_to_source: dict[int, int]):
+def _whole(one, copies: int, plan: _Plan, tol: Tolerances, id_to_source: dict[int, int],
+           keep_solid: bool = True):
     """Rotate ``one`` section into place, finish, and verify the mesh as written,
-    mending rounding folds in place. Returns (manifold, info, mesh, verification)."""
+    mending what rounding left in place. Returns (manifold, info, mesh, verification);
+    without ``keep_solid`` the manifold (and ``info["exact_solid"]``) is None, freed
+    before the checks (manifold3d holds about 450 bytes per triangle)."""
     cut = _section_trim(one, copies, plan)
     if cut is not None:
         one = collapse_slivers(one.trim_by_plane((0.0, 0.0, 1.0), cut))
     solid, info = _finish(union.around(one, copies), plan, tol.build_volume, trimmed=cut)
     mesh = from_manifold(solid, id_to_source, copies, info["rotation"], collapse=copies == 1)
+    if not keep_solid:
+        solid = info["exact_solid"] = None
     mesh, v, info["mended_faces"] = _mend(mesh, checks.measure(mesh), tol)
     return solid, info, mesh, v
 

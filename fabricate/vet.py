@@ -91,6 +91,7 @@ def check(mesh: Mesh, profile: Profile) -> tuple[dict[str, Any], list[str]]:
         "boundary_edges": v.boundary_edges,
         "non_manifold_edges": v.non_manifold_edges,
         "non_manifold_vertices": v.non_manifold_vertices,
+        "flipped_edges": v.flipped_edges,
         "self_intersecting_faces": v.self_intersecting_faces,
         "fits_build_volume": bool(np.all(size <= bv)),
         "thinnest_wall_mm": thin.thinnest_mm if thin.thinnest_mm != float("inf") else None,
