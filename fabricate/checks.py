@@ -27,7 +27,7 @@ class Verification:
     volume_mm3: float
     bodies: int
     genus: int
-    bad_faces: tuple[int, ...]  # faces that cross others or touch a non-manifold edge/vertex
+    bad_faces: tuple[int, ...]  # faces that cross others or lie on any fault above
 
     @property
     def watertight(self) -> bool:
@@ -35,7 +35,7 @@ class Verification:
 
     @property
     def sound(self) -> bool:
-        """Closed and manifold, self-intersections allowed (those may be mended in place)."""
+        """Closed, manifold and oriented; self-intersections allowed (they may be mended)."""
         return self.watertight and self.non_manifold_vertices == 0 and self.flipped_edges == 0
 
     @property
@@ -64,7 +64,7 @@ class Verification:
         if self.non_manifold_vertices:
             out.append(f"{self.non_manifold_vertices} non-manifold vertices")
         if self.flipped_edges:
-            out.append(f"{self.flipped_edges} edges between faces of opposite orientation")
+            out.append(f"{self.flipped_edges} edges where the two faces disagree on orientation")
         if self.self_intersecting_faces:
             out.append(f"{self.self_intersecting_faces} self-intersecting faces")
         if not self.volume_mm3 > 0:

@@ -33,7 +33,7 @@ def test_a_face_turned_inside_out_is_found():
     # as in the neighbours
     assert v.watertight and v.non_manifold_vertices == 0
     assert v.flipped_edges == 3 and not v.ok
-    assert "3 edges between faces of opposite orientation" in v.problems()
+    assert "3 edges where the two faces disagree on orientation" in v.problems()
 
 
 def test_two_bodies_are_not_one():
