@@ -513,6 +513,8 @@ def _mend(mesh: Mesh, v: checks.Verification, tol: Tolerances
         if share == 0.0 and not (v.non_manifold_edges or v.flipped_edges):
             continue
         m, suspect = collapse_near(mesh, np.asarray(v.bad_faces), share * tol.chord_error)
+        if m is mesh:  # nothing that close
+            continue
         mv = checks.measure(m, near=suspect)
         if mv.boundary_edges or mv.defects >= v.defects:
             continue
