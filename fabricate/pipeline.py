@@ -210,7 +210,9 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
             found, merged = materials.regions(
                 info["parts"], keys, spec.color_by, spec.copies, info["exact_solid"],
                 info["ops"], profile.filaments)
-            parts_3mf = [(k, from_manifold(r)) for k, r in found]
+            # not collapsed: parts must meet exactly where they touch, and each
+            # would be collapsed on its own
+            parts_3mf = [(k, from_manifold(r, collapse=False)) for k, r in found]
             for k, part in parts_3mf:
                 pv = checks.measure(part)
                 if not (pv.watertight and pv.non_manifold_vertices == 0 and pv.volume_mm3 > 0):
