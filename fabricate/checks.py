@@ -199,7 +199,7 @@ def _crossing(mesh: Mesh, near: np.ndarray | None) -> np.ndarray:
     # pymeshlab lets go of the GIL, so slabs across x are tested in parallel. Two
     # faces cross at some point p; the slab holding p holds both, as each face
     # reaches from its lowest x to its highest.
-    t = mesh.triangles[:, :, 0]
+    t = mesh.vertices[:, 0][mesh.faces]
     lo, hi = t.min(axis=1), t.max(axis=1)
     cut = np.quantile((lo + hi) / 2.0, np.linspace(0.0, 1.0, workers + 1))
     cut[0], cut[-1] = -np.inf, np.inf
