@@ -177,8 +177,9 @@ def topology(mesh: Mesh) -> Topology:
         fans = np.bincount(fan_vertex, minlength=nv)
         pinch = np.flatnonzero(fans > 1)
         pinched = len(pinch)
-        bad.append(np.flatnonzero(np.isin(f, pinch).any(axis=1)))
-        if not pinched:
+        if pinched:
+            bad.append(np.flatnonzero(np.isin(f, pinch).any(axis=1)))
+        else:
             # Euler's formula for closed orientable surfaces: V - E + F = 2 (C - g)
             genus = bodies - (int(np.count_nonzero(used)) - len(first) + len(f)) // 2
     return Topology(boundary, non_manifold, flipped, pinched, bodies, genus,

@@ -130,7 +130,7 @@ def weld(verts: np.ndarray, faces: np.ndarray, source: np.ndarray | None = None,
     verts = np.asarray(verts, dtype=np.float32) + np.float32(0.0)  # -0.0 is 0.0
     first = _first_equal(verts)
     faces = first[np.asarray(faces, dtype=np.int64)]
-    keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])
+    keep = _proper(faces)
     used, faces = _compact(faces[keep], len(verts))
     return Mesh(verts[used].astype(np.float64), faces, source[keep], section[keep])
 
@@ -150,6 +150,11 @@ def _first_equal(verts: np.ndarray) -> np.ndarray:
         _, index, inverse = np.unique(verts, axis=0, return_index=True, return_inverse=True)
         first = index[inverse.reshape(-1)].astype(np.int64)
     return first
+
+
+def _proper(faces: np.ndarray) -> np.ndarray:
+    """(f,) bool: faces (f, 3) with three different vertices."""
+    return (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])
 
 
 def _compact(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
@@ -193,8 +198,7 @@ def collapse_near(mesh: Mesh, faces: np.ndarray, radius: float) -> tuple[Mesh, n
     merged = keep_vertex[label][f]
     suspect = (merged != f).any(axis=1)
     suspect[faces] = True
-    ok = (merged[:, 0] != merged[:, 1]) & (merged[:, 1] != merged[:, 2]) & \
-        (merged[:, 2] != merged[:, 0])
+    ok = _proper(merged)
     ok[_fins(merged, np.flatnonzero(suspect & ok))] = False
     if ok.all() and not len(a):
         return mesh, faces

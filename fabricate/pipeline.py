@@ -215,7 +215,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
             parts_3mf = [(k, from_manifold(r, collapse=False)) for k, r in found]
             for k, part in parts_3mf:
                 pv = checks.measure(part)
-                if not (pv.watertight and pv.non_manifold_vertices == 0 and pv.volume_mm3 > 0):
+                if not (pv.sound and pv.volume_mm3 > 0):
                     raise GeometryError(f"the region of colour {k + 1} is not a closed volume: "
                                         + "; ".join(pv.problems()))
     png = None
@@ -432,26 +432,25 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
         for k, p in enumerate(plate_parts):
             id_to_source[p.original_id()] = len(parts) + k
         exact = union.section(parts + plate_parts)
+        section_mesh = None
         if copies > 1:
             # once, on the section: its rotated copies gained no slivers in the
             # whole (measured on the flower n = 6: 30 crossing faces either way)
             exact = collapse_slivers(exact)
-        simple, deviation = None, 0.0
+            section_mesh = from_manifold(exact, id_to_source, collapse=False)
+        simple, simple_mesh, deviation = None, None, 0.0
         if simplify and attempt < MAX_ATTEMPTS:
-            simple, deviation = _simplified(exact, tol.chord_error)
+            simple, simple_mesh, deviation = _simplified(exact, section_mesh, tol.chord_error)
         bad_mesh, bad = None, None
         if copies > 1:
             # A section whose defects mend in place goes on: the whole is mended
             # the same way (its unrotated copy is this very mesh). One that does not
             # is re-rolled here, at a fraction of the cost of the whole.
-            sm = from_manifold(exact, id_to_source, collapse=False)
-            sm, sv, _ = _mend(sm, checks.measure(sm), tol)
+            sm, sv, _ = _mend(section_mesh, tol)
             if not sv.clean:
                 bad_mesh, bad = sm, sv
-            elif simple is not None:
-                sim = from_manifold(simple, collapse=False)
-                if not _mend(sim, checks.measure(sim), tol)[1].clean:
-                    simple = None
+            elif simple is not None and not _mend(simple_mesh, tol)[1].clean:
+                simple = None
         if bad is None:
             for one in ([simple] if simple is not None else []) + [exact]:
                 solid, info, mesh, v = _whole(one, copies, plan, tol, id_to_source, keep_solid)
@@ -474,15 +473,18 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
     raise GeometryError("the union is not a clean solid: " + "; ".join(last.problems()))
 
 
-def _simplified(exact, tolerance: float):
-    """The simplified section and its deviation, or (None, 0.0) where that does not pay."""
+def _simplified(exact, exact_mesh: Mesh | None, tolerance: float):
+    """The simplified section, its mesh and its deviation from ``exact`` (whose mesh,
+    if already made, is ``exact_mesh``), or (None, None, 0.0) where that does not pay."""
     # manifold3d's simplify(t) was measured to move surfaces up to 1.25 t
     simple = finish.simplify(exact, SIMPLIFY_SHARE * tolerance)
     if simple.num_tri() > (1.0 - SIMPLIFY_GAIN) * exact.num_tri():
-        return None, 0.0
-    deviation = _deviation(from_manifold(exact, collapse=False),
-                           from_manifold(simple, collapse=False))
-    return (simple, deviation) if deviation <= tolerance else (None, 0.0)
+        return None, None, 0.0
+    if exact_mesh is None:
+        exact_mesh = from_manifold(exact, collapse=False)
+    simple_mesh = from_manifold(simple, collapse=False)
+    deviation = _deviation(exact_mesh, simple_mesh)
+    return (simple, simple_mesh, deviation) if deviation <= tolerance else (None, None, 0.0)
 
 
 def _whole(one, copies: int, plan: _Plan, tol: Tolerances, id_to_source: dict[int, int],
@@ -498,16 +500,16 @@ def _whole(one, copies: int, plan: _Plan, tol: Tolerances, id_to_source: dict[in
     mesh = from_manifold(solid, id_to_source, copies, info["rotation"], collapse=copies == 1)
     if not keep_solid:
         solid = info["exact_solid"] = None
-    mesh, v, info["mended_faces"] = _mend(mesh, checks.measure(mesh), tol)
+    mesh, v, info["mended_faces"] = _mend(mesh, tol)
     return solid, info, mesh, v
 
 
-def _mend(mesh: Mesh, v: checks.Verification, tol: Tolerances
-          ) -> tuple[Mesh, checks.Verification, int]:
-    """Mend what rounding to the grid left (fins, pinches, folds) in place, far
-    cheaper than another union: vertices merged within MEND_RADII, each step kept
-    only if it leaves fewer defects and no opening. Returns the mesh, its
-    verification and how many defects went."""
+def _mend(mesh: Mesh, tol: Tolerances) -> tuple[Mesh, checks.Verification, int]:
+    """Measure ``mesh`` and mend what rounding to the grid left (fins, pinches, folds)
+    in place, far cheaper than another union: vertices merged within MEND_RADII,
+    each step kept only if it leaves fewer defects and no opening. Returns the mesh,
+    its verification and how many defects went."""
+    v = checks.measure(mesh)
     mended = 0
     for share in MEND_RADII:
         if v.clean or v.boundary_edges or not v.bad_faces:

@@ -8,7 +8,10 @@ import shutil
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
+
+from fabricate.mesh import Mesh
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLES = sorted((ROOT / "samples").glob("*.toml"))
@@ -27,6 +30,12 @@ iterations = 1
 angle = 30
 rules = ["F -> F[+F]F"]
 """
+
+
+def mesh_from(vertices, faces) -> Mesh:
+    """A Mesh of ``vertices`` (v, 3) and ``faces`` (f, 3), no segment sources."""
+    f = np.asarray(faces, dtype=np.int64)
+    return Mesh(np.asarray(vertices, dtype=np.float64), f, np.full(len(f), -1, np.int64))
 
 
 def paper_flower(n: int, step: float, radius: float, copies: int = 1,

@@ -2,12 +2,13 @@ import numpy as np
 import trimesh
 
 from fabricate import checks
-from fabricate.mesh import Mesh
+from fabricate.mesh import weld
+
+from conftest import mesh_from
 
 
-def mesh_of(tm: trimesh.Trimesh) -> Mesh:
-    return Mesh(np.asarray(tm.vertices, np.float64), np.asarray(tm.faces, np.int64),
-                np.full(len(tm.faces), -1, np.int64))
+def mesh_of(tm: trimesh.Trimesh):
+    return mesh_from(tm.vertices, tm.faces)
 
 
 def test_cube_passes():
@@ -18,8 +19,7 @@ def test_cube_passes():
 
 def test_missing_face_is_open():
     cube = trimesh.creation.box((10, 10, 10))
-    v = checks.measure(Mesh(np.asarray(cube.vertices, np.float64),
-                            np.asarray(cube.faces[1:], np.int64), np.full(11, -1, np.int64)))
+    v = checks.measure(mesh_from(cube.vertices, cube.faces[1:]))
     assert not v.ok and v.boundary_edges == 3
     assert "3 open (boundary) edges" in v.problems()
 
@@ -28,8 +28,8 @@ def test_a_face_turned_inside_out_is_found():
     cube = trimesh.creation.box((10, 10, 10))
     f = np.asarray(cube.faces, np.int64).copy()
     f[0] = f[0, ::-1]
-    v = checks.measure(Mesh(np.asarray(cube.vertices, np.float64), f, np.full(12, -1, np.int64)))
-    # still closed and manifold to pymeshlab; its three edges now run the same way
+    v = checks.measure(mesh_from(cube.vertices, f))
+    # still closed and manifold; its three edges now run the same way
     # as in the neighbours
     assert v.watertight and v.non_manifold_vertices == 0
     assert v.flipped_edges == 3 and not v.ok
@@ -116,12 +116,7 @@ def test_a_pinch_where_two_bodies_share_a_vertex():
     b = a.copy()
     b.apply_translation(a.vertices[corner] - b.vertices[np.argmin(b.vertices.sum(axis=1))])
     both = trimesh.util.concatenate([a, b])
-    v = np.asarray(both.vertices, np.float64)
-    f = np.asarray(both.faces, np.int64)
-    _, inverse = np.unique(v, axis=0, return_inverse=True)  # weld the shared corner
-    keep, faces = np.unique(inverse.reshape(-1)[f], return_inverse=True)
-    mesh = Mesh(np.unique(v, axis=0)[keep], faces.reshape(-1, 3).astype(np.int64),
-                np.full(len(f), -1, np.int64))
+    mesh = weld(np.asarray(both.vertices, np.float32), both.faces)  # the shared corner is one
     t = checks.topology(mesh)
     assert (t.boundary_edges, t.non_manifold_edges, t.flipped_edges) == (0, 0, 0)
     assert t.non_manifold_vertices == 1 and t.bodies == 1 and t.genus == -1
@@ -140,6 +135,6 @@ def test_an_edge_of_three_faces_is_non_manifold():
     f = np.asarray(cube.faces, np.int64)
     a, b = f[0, 0], f[0, 1]
     f = np.vstack([f, [[a, b, len(v) - 1]]])  # a fin on the edge a-b
-    t = checks.topology(Mesh(v.astype(np.float64), f, np.full(len(f), -1, np.int64)))
+    t = checks.topology(mesh_from(v, f))
     assert t.non_manifold_edges == 1 and t.boundary_edges == 2 and t.genus == -1
     assert {0, len(f) - 1} <= set(t.bad_faces.tolist())

@@ -2,7 +2,9 @@ import numpy as np
 import trimesh
 
 from fabricate import checks
-from fabricate.mesh import GRID, Mesh, collapse_near, weld
+from fabricate.mesh import GRID, collapse_near, weld
+
+from conftest import mesh_from
 
 
 def folded_ball():
@@ -52,7 +54,7 @@ def test_a_fin_is_removed():
     a, b = f[0, 0], f[0, 1]
     q = len(v) - 1
     f = np.vstack([f, [[a, b, q], [b, a, q]]])
-    mesh = Mesh(v.astype(np.float64), f, np.full(len(f), -1, np.int64))
+    mesh = mesh_from(v, f)
     before = checks.measure(mesh)
     assert before.non_manifold_edges == 1 and before.boundary_edges == 0 and not before.ok
     mended, suspect = collapse_near(mesh, np.asarray(before.bad_faces), 0.0)

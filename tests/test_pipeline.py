@@ -91,6 +91,7 @@ def test_sections_cut_flat_before_rotation_give_the_whole_cut_flat(tmp_path):
     a = trimesh.load(tmp_path / "fast" / "f.stl")
     b = trimesh.load(tmp_path / "whole" / "f.stl")
     assert np.allclose(a.bounds, b.bounds, atol=1e-5) and a.is_watertight and b.is_watertight
+    assert a.volume == pytest.approx(b.volume, rel=1e-6)  # as another reader measures them
 
 
 def test_sections_are_cut_only_where_the_base_is_known_flat():
