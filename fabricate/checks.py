@@ -138,7 +138,7 @@ def topology(mesh: Mesh) -> Topology:
     the corners into cycles, one per fan, and a vertex with more than one fan is a
     pinch.
     """
-    from scipy.sparse import coo_matrix
+    from scipy.sparse import coo_matrix, csr_matrix
     from scipy.sparse.csgraph import connected_components
 
     f = mesh.faces
@@ -169,9 +169,11 @@ def topology(mesh: Mesh) -> Topology:
     pinched, genus = 0, -1
     if twin is not None and flipped == 0:
         into = (np.arange(nc) // 3) * 3 + (np.arange(nc) + 2) % 3  # the corner before c
+        # one successor per corner: the cycles are the strongly connected components,
+        # which scipy finds without the transpose an undirected graph needs
         n_fans, fan = connected_components(
-            coo_matrix((np.ones(nc, dtype=np.int8), (np.arange(nc), twin[into])),
-                       shape=(nc, nc)), directed=False)
+            csr_matrix((np.ones(nc, dtype=np.int8), twin[into], np.arange(nc + 1)),
+                       shape=(nc, nc)), directed=True, connection="strong")
         fan_vertex = np.zeros(n_fans, dtype=np.int64)
         fan_vertex[fan] = tail
         fans = np.bincount(fan_vertex, minlength=nv)
