@@ -60,11 +60,16 @@ def build(
     multi_material: bool = typer.Option(
         False, "--multi-material",
         help="Write the 3MF as one closed volume per colour (one filament each)."),
+    tolerance: Optional[float] = typer.Option(
+        None, "--tolerance", "-t",
+        help="Build to this deviation in mm instead of the printer's (coarser is faster)."),
 ) -> None:
     """Build SPEC into a verified STL and 3MF, a preview PNG and a JSON report, in OUT."""
     try:
         s = _with_iterations(spec_mod.load(spec), iterations)
         prof = profiles.load(printer)
+        if tolerance is not None:
+            prof = profiles.with_tolerance(prof, tolerance)
         n = "auto" if s.lsystem.iterations is None else s.lsystem.iterations
         typer.echo(f"fabricate {__version__}: building {s.name} (n = {n}) for {prof.name}",
                    err=True)

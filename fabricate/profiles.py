@@ -5,7 +5,7 @@ from __future__ import annotations
 import importlib.util
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -51,6 +51,8 @@ _KEYS = {"name": str, "technology": str, "build_volume": list, "nozzle_diameter"
          "max_overhang": float, "density": float, "filaments": int,
          "filament_diameter": float}
 _OPTIONAL = {"filament_diameter"}  # required for fdm only
+# Finer than this, capsules of a few millimetres would need more than solids.MAX_SIDES sides.
+MIN_TOLERANCE = 0.001
 
 
 def _profile_dir() -> Path:
@@ -126,7 +128,7 @@ def _validate(data: dict[str, Any], path: Path) -> Profile:
         raise ProfileError(f"{where}: filaments must be a whole number of at least 1")
     if data["technology"] == "fdm" and "filament_diameter" not in data:
         raise ProfileError(f"{where}: missing key 'filament_diameter' (required for fdm)")
-    return Profile(
+    profile = Profile(
         id=path.stem, name=data["name"], technology=data["technology"],
         build_volume=(float(bv[0]), float(bv[1]), float(bv[2])),
         nozzle_diameter=number("nozzle_diameter"), layer_height=number("layer_height"),
@@ -134,3 +136,24 @@ def _validate(data: dict[str, Any], path: Path) -> Profile:
         max_overhang=number("max_overhang"), density=number("density"), filaments=filaments,
         filament_diameter=number("filament_diameter") if "filament_diameter" in data else None,
     )
+    _check_tolerance(profile, profile.tolerance, f"{where}: tolerance")
+    return profile
+
+
+def with_tolerance(profile: Profile, tolerance: float) -> Profile:
+    """``profile`` building to ``tolerance`` mm instead of its own (``--tolerance``).
+
+    A coarser tolerance facets more coarsely and leaves out more of the detail
+    smaller than it (pipeline.reduce), so it builds faster; a finer one is closer.
+    """
+    _check_tolerance(profile, tolerance, "--tolerance")
+    return replace(profile, tolerance=float(tolerance))
+
+
+def _check_tolerance(profile: Profile, tolerance: float, where: str) -> None:
+    # coarser than the thinnest strand's radius, the facets would cut through it
+    limit = profile.min_feature / 2.0
+    if not (math.isfinite(tolerance) and MIN_TOLERANCE <= tolerance <= limit):
+        raise ProfileError(f"{where}: {tolerance:g} mm is outside {MIN_TOLERANCE:g} to {limit:g} mm "
+                           f"(half the minimum feature of {profile.name}); choose a tolerance "
+                           "in that range")

@@ -106,3 +106,34 @@ def test_expression_injection_is_refused(tmp_path):
                    "rules = [\"A(x) -> A(__import__('os').system('true'))\"]\n")
     r = run("build", p, "--printer", "prusa-mk4", "--out", tmp_path / "o")
     assert r.returncode == 2 and "lsystem.rules[1]" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_tolerance_flag_builds_coarser_and_stays_within_it(tmp_path):
+    import trimesh
+
+    from conftest import paper_flower
+
+    p = write_spec(tmp_path, 'name = "f"\n' + paper_flower(3, 30.0, 0.4))
+    reps, meshes = {}, {}
+    for tol in ("0.05", "0.2"):
+        out = tmp_path / tol
+        r = run("build", p, "--printer", "prusa-mk4", "--out", out, "--tolerance", tol)
+        assert r.returncode == 0, r.stderr
+        reps[tol] = json.loads((out / "f.report.json").read_text())
+        meshes[tol] = trimesh.load(out / "f.stl")
+        assert meshes[tol].is_watertight and meshes[tol].is_winding_consistent
+    assert reps["0.2"]["tolerance_mm"] == 0.2 and reps["0.05"]["tolerance_mm"] == 0.05
+    assert reps["0.2"]["triangles"] < reps["0.05"]["triangles"]
+    # both lie between the round capsules shrunk by their tolerance and the round ones
+    gap = abs(meshes["0.2"].volume - meshes["0.05"].volume)
+    assert 0 < gap <= 0.2 * meshes["0.05"].area
+
+
+def test_bad_tolerance_is_one_line_and_writes_nothing(tmp_path):
+    p = write_spec(tmp_path, MINIMAL)
+    r = run("build", p, "--printer", "prusa-mk4", "--out", tmp_path / "out", "--tolerance", "0.3")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert r.stderr.strip().splitlines() == [
+        "error: --tolerance: 0.3 mm is outside 0.001 to 0.225 mm (half the minimum feature of "
+        "Original Prusa MK4); choose a tolerance in that range"]
+    assert not (tmp_path / "out").exists()

@@ -62,3 +62,18 @@ def test_profile_by_path_and_malformed_profile(tmp_path):
     typo.write_text(good.read_text().replace("tolerance", "tolerence"))
     with pytest.raises(ProfileError, match=r"unknown key 'tolerence' \(did you mean 'tolerance'\?\)"):
         profiles.load(str(typo))
+
+
+def test_tolerance_must_be_finer_than_the_thinnest_strand(tmp_path):
+    mk4 = profiles.load("prusa-mk4")
+    assert profiles.with_tolerance(mk4, 0.2).tolerance == 0.2
+    assert profiles.with_tolerance(mk4, 0.2).min_feature == mk4.min_feature
+    for bad in (0.0, -0.1, 0.226, float("nan"), 1e-4):
+        with pytest.raises(ProfileError, match=r"^--tolerance: .* mm is outside 0.001 to 0.225 mm "
+                                               r"\(half the minimum feature of Original Prusa MK4\)"):
+            profiles.with_tolerance(mk4, bad)
+    coarse = tmp_path / "coarse.toml"
+    coarse.write_text((profiles._profile_dir() / "prusa-mk4.toml").read_text()
+                      .replace("tolerance = 0.05", "tolerance = 0.5"))
+    with pytest.raises(ProfileError, match=r"^profile coarse.toml: tolerance: 0.5 mm is outside"):
+        profiles.load(str(coarse))
