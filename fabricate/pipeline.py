@@ -182,7 +182,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
     if len(reduced) * spec.copies > MAX_CAPSULES:
         raise SpecError(f"lsystem.iterations: the figure keeps {len(reduced) * spec.copies:,} "
                         f"capsules after reduction, more than the limit of {MAX_CAPSULES:,}; "
-                        "use fewer iterations, or raise the profile's tolerance")
+                        "use fewer iterations, or a coarser --tolerance")
     lo, hi = _bounds(reduced, poly, spec.copies)
     finish.check_fits(hi - lo, tol.build_volume, profile.name)
 
