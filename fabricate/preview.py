@@ -55,8 +55,8 @@ def render(mesh: Mesh, face_rgb: np.ndarray, size: tuple[int, int] = (800, 600),
     return buf.getvalue()
 
 
-# Candidate pixels tested per numpy pass (memory: about 100 bytes each).
-PASS = 1 << 20
+# Pixels drawn per numpy pass (about 60 bytes each while drawn).
+PASS = 1 << 18
 
 
 def _rasterize(px: np.ndarray, py: np.ndarray, depth: np.ndarray, faces: np.ndarray,
@@ -65,63 +65,63 @@ def _rasterize(px: np.ndarray, py: np.ndarray, depth: np.ndarray, faces: np.ndar
     the pixel's centre, or -1.
 
     px, py : (v,) float64 pixel coordinates, y down; depth : (v,) float64, larger is
-    farther; faces : (f, 3) int64. Projection is orthographic, so depth is linear
-    across a face. Faces are batched by the size of their pixel box (rounded up to
-    powers of two), each batch tested at every pixel centre of its boxes at once:
-    a Python loop per face (Pillow's polygon) cost 5 s at 2M faces, most of them
+    farther; faces : (f, 3) int64. Scanlines in numpy: every face is cut by the
+    rows of pixel centres it spans, each cut gives the run of centres inside it,
+    and the projection being orthographic, depth is a plane across the face. A
+    Python loop per face (Pillow's polygon) cost 5 s at 2M faces, most of them
     smaller than a pixel.
     """
     x, y, z = px[faces], py[faces], depth[faces]
-    x0 = np.maximum(np.ceil(x.min(axis=1) - 0.5), 0).astype(np.int64)
-    x1 = np.minimum(np.floor(x.max(axis=1) - 0.5), w - 1).astype(np.int64)
-    y0 = np.maximum(np.ceil(y.min(axis=1) - 0.5), 0).astype(np.int64)
-    y1 = np.minimum(np.floor(y.max(axis=1) - 0.5), h - 1).astype(np.int64)
+    top = np.maximum(np.ceil(y.min(axis=1) - 0.5), 0).astype(np.int64)
+    bottom = np.minimum(np.floor(y.max(axis=1) - 0.5), h - 1).astype(np.int64)
     ex1, ey1 = x[:, 1] - x[:, 0], y[:, 1] - y[:, 0]
     ex2, ey2 = x[:, 2] - x[:, 0], y[:, 2] - y[:, 0]
     area2 = ex1 * ey2 - ex2 * ey1
-    bw, bh = x1 - x0 + 1, y1 - y0 + 1
-    drawn = np.flatnonzero((bw > 0) & (bh > 0) & (area2 != 0))  # else it holds no centre
-    inv = np.zeros_like(area2)
-    inv[drawn] = 1.0 / area2[drawn]
-    # per face: the corner the pixel centres are measured from, the barycentric
-    # coefficients and the depth plane
-    coef = np.column_stack([x[:, 0] - 0.5, y[:, 0] - 0.5, ey2 * inv, ex2 * inv, ey1 * inv,
-                            ex1 * inv, z[:, 0], z[:, 1] - z[:, 0], z[:, 2] - z[:, 0]])
-    gw = 1 << np.ceil(np.log2(np.maximum(bw, 1))).astype(np.int64)
-    gh = 1 << np.ceil(np.log2(np.maximum(bh, 1))).astype(np.int64)
-    key = gw * (1 << 32) + gh
-    drawn = drawn[np.argsort(key[drawn], kind="stable")]
-    k = key[drawn]
-    starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]])
+    drawn = np.flatnonzero((bottom >= top) & (area2 != 0))
+    safe = np.where(area2 != 0, area2, 1.0)
+    # depth = z0 + zx (x - x0) + zy (y - y0), from the barycentric coordinates
+    dz1, dz2 = z[:, 1] - z[:, 0], z[:, 2] - z[:, 0]
+    zx = (ey2 * dz1 - ey1 * dz2) / safe
+    zy = (ex1 * dz2 - ex2 * dz1) / safe
+    # each edge from its upper end (then left), the same way in both faces that share it
+    edges = []
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        flip = (y[:, i] > y[:, j]) | ((y[:, i] == y[:, j]) & (x[:, i] > x[:, j]))
+        xa, ya = np.where(flip, x[:, j], x[:, i]), np.where(flip, y[:, j], y[:, i])
+        xb, yb = np.where(flip, x[:, i], x[:, j]), np.where(flip, y[:, i], y[:, j])
+        edges.append((xa, ya, xb - xa, yb - ya))
     zbuf = np.full(w * h, np.inf)
     nearest = np.full(w * h, -1, dtype=np.int64)
-
-    def draw(t: np.ndarray, ox: np.ndarray, oy: np.ndarray) -> None:
-        # faces t at pixel offsets (ox, oy) from their boxes' corners
-        cx, cy = x0[t, None] + ox, y0[t, None] + oy
-        inbox = (cx <= x1[t, None]) & (cy <= y1[t, None])
-        face = np.broadcast_to(t[:, None], cx.shape)[inbox]
-        cx, cy = cx[inbox], cy[inbox]
-        c = np.take(coef, face, axis=0)  # fancy row indexing is 10x slower here
-        dx, dy = cx - c[:, 0], cy - c[:, 1]
-        b1 = dx * c[:, 2] - dy * c[:, 3]
-        b2 = dy * c[:, 5] - dx * c[:, 4]
-        inside = (b1 >= 0) & (b2 >= 0) & (b1 + b2 <= 1)  # edges count: no cracks
-        c, b1, b2, face = np.compress(inside, c, axis=0), b1[inside], b2[inside], face[inside]
-        d = c[:, 6] + b1 * c[:, 7] + b2 * c[:, 8]
-        pixel = cy[inside] * w + cx[inside]
+    width = np.ceil(x.max(axis=1) - x.min(axis=1)) + 1.0
+    load = np.cumsum((bottom - top + 1)[drawn] * width[drawn])  # pixels, at most
+    cuts = np.searchsorted(load, np.arange(PASS, load[-1] if len(load) else 0, PASS))
+    for part in np.split(drawn, cuts):
+        if not len(part):
+            continue
+        rows = bottom[part] - top[part] + 1
+        face = np.repeat(part, rows)
+        row = top[face] + np.arange(len(face)) - np.repeat(np.cumsum(rows) - rows, rows)
+        centre = row + 0.5
+        left = np.full(len(face), np.inf)
+        right = np.full(len(face), -np.inf)
+        for xa, ya, dx, dy in edges:
+            ya_f, dy_f = ya[face], dy[face]
+            cut = (dy_f > 0) & (ya_f <= centre) & (centre <= ya_f + dy_f)
+            at = xa[face] + (centre - ya_f) / np.where(cut, dy_f, 1.0) * dx[face]
+            left = np.where(cut, np.minimum(left, at), left)
+            right = np.where(cut, np.maximum(right, at), right)
+        first = np.maximum(np.ceil(left - 0.5), 0)
+        last = np.minimum(np.floor(right - 0.5), w - 1)
+        runs = np.where(last >= first, last - first + 1, 0).astype(np.int64)
+        run = np.repeat(np.arange(len(face)), runs)
+        col = first[run].astype(np.int64) + np.arange(len(run)) - np.repeat(
+            np.cumsum(runs) - runs, runs)
+        f, r = face[run], row[run]
+        d = z[f, 0] + (col + 0.5 - x[f, 0]) * zx[f] + (r + 0.5 - y[f, 0]) * zy[f]
+        pixel = r * w + col
         np.minimum.at(zbuf, pixel, d)
         won = d == zbuf[pixel]
-        nearest[pixel[won]] = face[won]
-
-    for s, e in zip(starts, np.r_[starts[1:], len(drawn)]):
-        cw, ch = int(gw[drawn[s]]), int(gh[drawn[s]])
-        rows = max(1, min(ch, PASS // cw))  # a box taller than a pass goes in strips
-        oy, ox = np.divmod(np.arange(cw * rows), cw)
-        step = max(1, PASS // (cw * rows))
-        for b in range(s, e, step):
-            for top in range(0, ch, rows):
-                draw(drawn[b:b + step], ox, oy + top)
+        nearest[pixel[won]] = f[won]
     return nearest.reshape(h, w)
 
 

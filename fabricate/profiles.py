@@ -51,8 +51,9 @@ _KEYS = {"name": str, "technology": str, "build_volume": list, "nozzle_diameter"
          "max_overhang": float, "density": float, "filaments": int,
          "filament_diameter": float}
 _OPTIONAL = {"filament_diameter"}  # required for fdm only
-# Finer than this, capsules of a few millimetres would need more than solids.MAX_SIDES sides.
-MIN_TOLERANCE = 0.001
+# solids.MAX_SIDES sides keep facets within a tolerance t up to a radius of about 930 t
+# (4.7 mm at this one); finer, ordinary strands would facet deeper than promised.
+MIN_TOLERANCE = 0.005
 
 
 def _profile_dir() -> Path:
@@ -144,7 +145,7 @@ def with_tolerance(profile: Profile, tolerance: float) -> Profile:
     """``profile`` building to ``tolerance`` mm instead of its own (``--tolerance``).
 
     A coarser tolerance facets more coarsely and leaves out more of the detail
-    smaller than it (pipeline.reduce), so it builds faster; a finer one is closer.
+    smaller than it (reduce.reduce), so it builds faster; a finer one is closer.
     """
     _check_tolerance(profile, tolerance, "--tolerance")
     return replace(profile, tolerance=float(tolerance))

@@ -134,6 +134,6 @@ def test_bad_tolerance_is_one_line_and_writes_nothing(tmp_path):
     r = run("build", p, "--printer", "prusa-mk4", "--out", tmp_path / "out", "--tolerance", "0.3")
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert r.stderr.strip().splitlines() == [
-        "error: --tolerance: 0.3 mm is outside 0.001 to 0.225 mm (half the minimum feature of "
+        "error: --tolerance: 0.3 mm is outside 0.005 to 0.225 mm (half the minimum feature of "
         "Original Prusa MK4); choose a tolerance in that range"]
     assert not (tmp_path / "out").exists()

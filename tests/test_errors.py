@@ -46,7 +46,7 @@ CATALOGUE = [
          r"lsystem\.iterations: 60 iterations would draw .* segments, more than the limit of 2,000,000; use at most 13 iterations"),
     case(GOOD.replace("iterations = 1", "iterations = 11"), 2,
          r"lsystem\.iterations: the figure keeps 88,574 capsules after reduction, more than the limit of 60,000; use fewer iterations, or a coarser --tolerance"),
-    case(GOOD, 2, r"--tolerance: 0\.3 mm is outside 0\.001 to 0\.225 mm \(half the minimum feature of Original Prusa MK4\); choose a tolerance in that range", args=["--tolerance", "0.3"]),
+    case(GOOD, 2, r"--tolerance: 0\.3 mm is outside 0\.005 to 0\.225 mm \(half the minimum feature of Original Prusa MK4\); choose a tolerance in that range", args=["--tolerance", "0.3"]),
     case(GOOD.replace('"F -> F[+F]F"', '"F -> F[+F]F", "X -> XXXXXXXXXX"').replace('axiom = "F"', 'axiom = "FX"').replace("iterations = 1", "iterations = 8"), 2,
          r"lsystem\.iterations: 8 iterations would derive 100,016,401 modules, more than the limit of 20,000,000; use at most 7 iterations"),
     case('name = "../../x"\n' + GOOD, 2, r"name: '\.\./\.\./x' is not a plain file name"),

@@ -68,8 +68,8 @@ def test_tolerance_must_be_finer_than_the_thinnest_strand(tmp_path):
     mk4 = profiles.load("prusa-mk4")
     assert profiles.with_tolerance(mk4, 0.2).tolerance == 0.2
     assert profiles.with_tolerance(mk4, 0.2).min_feature == mk4.min_feature
-    for bad in (0.0, -0.1, 0.226, float("nan"), 1e-4):
-        with pytest.raises(ProfileError, match=r"^--tolerance: .* mm is outside 0.001 to 0.225 mm "
+    for bad in (0.0, -0.1, 0.226, float("nan"), 0.004):
+        with pytest.raises(ProfileError, match=r"^--tolerance: .* mm is outside 0.005 to 0.225 mm "
                                                r"\(half the minimum feature of Original Prusa MK4\)"):
             profiles.with_tolerance(mk4, bad)
     coarse = tmp_path / "coarse.toml"
