@@ -216,9 +216,15 @@ def _crossing_among(mesh: Mesh, faces: np.ndarray) -> np.ndarray:
     """(c,) int64 sorted faces of ``faces`` that cross another of them."""
     if not len(faces):
         return faces
+    sub = np.take(mesh.faces, faces, axis=0)
+    # only the vertices these faces use: a re-check around a few mended faces would
+    # otherwise copy every vertex of the mesh into pymeshlab
+    used = np.zeros(len(mesh.vertices), dtype=bool)
+    used[sub] = True
+    local = (np.cumsum(used) - 1)[sub]
     ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=mesh.vertices,
-                               face_matrix=mesh.faces[faces].astype(np.int32)))
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=mesh.vertices[used],
+                               face_matrix=local.astype(np.int32)))
     ms.compute_selection_by_self_intersections_per_face()
     return faces[np.flatnonzero(ms.current_mesh().face_selection_array())]
 
