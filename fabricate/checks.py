@@ -236,22 +236,21 @@ def meeting_boxes(mesh: Mesh, faces: np.ndarray) -> np.ndarray:
 
     if not len(faces):
         return np.zeros(0, dtype=np.int64)
-    t = mesh.triangles
-    lo, hi = t.min(axis=1), t.max(axis=1)
-    # one box test per cluster of nearby faces, over the faces in its x slab only
-    centre = (lo[faces] + hi[faces]) / 2.0
-    _, label = connected_components(cKDTree(centre).sparse_distance_matrix(
-        cKDTree(centre), 1.0, output_type="coo_matrix"), directed=False)
-    order = np.argsort(lo[:, 0], kind="stable")
-    lo_x = lo[order, 0]
-    widest = float(np.max(hi[:, 0] - lo[:, 0]))
-    hit = np.zeros(len(t), dtype=bool)
+    v, f = mesh.vertices, mesh.faces
+    x = np.take(v[:, 0], f)
+    lo_x, hi_x = x.min(axis=1), x.max(axis=1)
+    mine = np.take(v, np.take(f, faces, axis=0), axis=0)
+    lo, hi = mine.min(axis=1), mine.max(axis=1)
+    # one box test per cluster of nearby faces, over the faces its x range meets only
+    # (full boxes of every face cost more than the whole test: 150 MB at 2M faces)
+    _, label = connected_components(cKDTree((lo + hi) / 2.0).sparse_distance_matrix(
+        cKDTree((lo + hi) / 2.0), 1.0, output_type="coo_matrix"), directed=False)
+    hit = np.zeros(len(f), dtype=bool)
     for c in range(label.max() + 1):
-        mine = faces[label == c]
-        c_lo, c_hi = lo[mine].min(axis=0), hi[mine].max(axis=0)
-        slab = order[np.searchsorted(lo_x, c_lo[0] - widest):
-                     np.searchsorted(lo_x, c_hi[0], side="right")]
-        meet = np.all(lo[slab] <= c_hi, axis=1) & np.all(hi[slab] >= c_lo, axis=1)
+        c_lo, c_hi = lo[label == c].min(axis=0), hi[label == c].max(axis=0)
+        slab = np.flatnonzero((lo_x <= c_hi[0]) & (hi_x >= c_lo[0]))
+        t = np.take(v, np.take(f, slab, axis=0), axis=0)
+        meet = np.all(t.min(axis=1) <= c_hi, axis=1) & np.all(t.max(axis=1) >= c_lo, axis=1)
         hit[slab[meet]] = True
     hit[faces] = True
     return np.flatnonzero(hit)
