@@ -99,9 +99,17 @@ def merge_collinear(seg: Segments) -> Segments:
 
 
 # Shares of the tolerance the facets may use; the rest is left for absorbing. Finer
-# facets cost triangles on every kept capsule, so the share that unions the fewest
-# triangles in all is chosen per build.
+# facets cost triangles on every kept capsule, absorbing saves capsules and the
+# overlaps between them: the share with the cheapest union is chosen, priced as its
+# triangles plus PAIR_COST per overlapping pair (overlap_counts).
 FACET_SHARES = (1.0, 0.8, 0.6, 0.45)
+# What one overlapping pair of capsules costs the union, in triangles: a least-squares
+# fit of seconds = a * triangles + b * overlapping pairs over six section unions
+# measured on this machine (flower n = 5, 6, 7 and ABOP 2.6; b / a = 8.3, every one
+# predicted within 10 % but the smallest, 0.6 s, within 30 %).
+PAIR_COST = 8.0
+# ... counted around at most this many capsules (a fixed sample), then scaled up.
+OVERLAP_SAMPLE = 2000
 
 
 @dataclass(frozen=True)
@@ -149,19 +157,72 @@ def reduce(seg: Segments, tolerance: float, exact: bool = False) -> Reduced:
     shares = (1.0,) if exact else FACET_SHARES
     rank = _rank(merged)
     i, j, gap = _containers(merged, rank, 0.0 if exact else tolerance)
-    best: tuple | None = None
+    options = []
     for share in shares:
         sides = sides_for(r, share * tolerance)
         need = gap + facet_depth(r, sides)[j]
         removed, exact_into = _remove(n, i, j, need, rank, 0.0 if exact else tolerance)
-        cost = int(triangle_count(sides)[~removed].sum())
-        if best is None or cost < best[0]:
-            best = (cost, share, sides, removed, exact_into)
-    _, share, sides, removed, exact_into = best
+        options.append((share, sides, removed, exact_into))
+    cost = np.array([triangle_count(sides)[~removed].sum() for _, sides, removed, _ in options],
+                    dtype=np.float64)
+    if len({o[2].tobytes() for o in options}) > 1:  # else the same capsules overlap
+        cost += PAIR_COST * overlap_counts(merged, [~o[2] for o in options])
+    share, sides, removed, exact_into = options[int(np.argmin(cost))]
     keep = ~removed
     return Reduced(merged.select(keep) if removed.any() else merged, sides[keep],
                    merged=len(seg) - n, buried=int(exact_into.sum()),
                    absorbed=int(removed.sum() - exact_into.sum()), facet_share=share)
+
+
+def overlap_counts(seg: Segments, kept: list[np.ndarray], sample: int = OVERLAP_SAMPLE,
+                   seed: int = 0) -> np.ndarray:
+    """(k,) float64: estimated overlapping pairs among each of ``kept`` ((n,) bool each).
+
+    Two capsules count as overlapping where points spaced along their axes (at most
+    the smallest radius apart) are closer than the sum of their radii; a pair that
+    barely overlaps can be missed, as this prices a union and decides nothing about
+    the solid. Above ``sample`` candidate capsules, the neighbours of a fixed random
+    sample of them are counted and scaled up (unbiased: each kept set's pairs are half
+    the sum of its members' degrees); ``seed`` keeps builds reproducible.
+    """
+    cand = np.flatnonzero(np.logical_or.reduce(kept))
+    if len(cand) < 2:
+        return np.zeros(len(kept))
+    r = seg.radius
+    d = seg.end[cand] - seg.start[cand]
+    spacing = max(float(r[cand].min()), 1e-6)
+    counts = np.minimum(np.ceil(np.linalg.norm(d, axis=1) / spacing).astype(np.int64) + 1,
+                        100_000)
+    owner = cand[np.repeat(np.arange(len(cand)), counts)]
+    first = np.cumsum(counts) - counts
+    local = np.arange(len(owner)) - np.repeat(first, counts)
+    points = seg.start[owner] + (seg.end[owner] - seg.start[owner]) * (
+        local / np.maximum(np.repeat(counts, counts) - 1, 1))[:, None]
+    chosen = cand
+    if len(cand) > sample:
+        chosen = np.sort(np.random.default_rng(seed).choice(cand, sample, replace=False))
+    # one query per pair of radius classes, each reaching as far as its two classes'
+    # largest radii: a single reach of twice the largest radius would pair every thin
+    # twig with every point within a trunk's diameter
+    cls = _classes(r[owner])
+    groups = [(np.flatnonzero(cls == c), float(r[owner][cls == c].max())) for c in np.unique(cls)]
+    trees = [cKDTree(points[g]) for g, _ in groups]
+    mine = np.isin(owner, chosen)
+    keys = []
+    for g, reach in groups:
+        g = g[mine[g]]
+        if not len(g):
+            continue
+        tree = cKDTree(points[g])
+        for (h, other), target in zip(groups, trees):
+            near = tree.sparse_distance_matrix(target, reach + other, output_type="ndarray")
+            a, b = owner[g[near["i"]]], owner[h[near["j"]]]
+            close = (a != b) & (near["v"] < r[a] + r[b])
+            keys.append(a[close] * len(seg) + b[close])
+    key = np.unique(np.concatenate(keys)) if keys else np.zeros(0, np.int64)
+    a, b = key // len(seg), key % len(seg)
+    scale = len(cand) / len(chosen) / 2.0
+    return np.array([scale * np.count_nonzero(k[a] & k[b]) for k in kept])
 
 
 def _rank(seg: Segments) -> np.ndarray:

@@ -160,3 +160,41 @@ def test_exact_reduction_keeps_the_union_volume_of_every_capsule(name, n):
     kept = union.solidify(solids.capsules(r.segments, tol.chord_error, np.zeros(len(r.segments)),
                                           r.sides)).volume()
     assert abs(full - kept) <= 1e-6 * full
+
+
+def test_overlaps_are_counted_per_kept_set():
+    # a-b and b-c overlap (axes 1.5 apart, radii 1), a and c do not (3 apart), d is alone
+    seg = seg_of([[0, 0, 0], [1.5, 0, 0], [3, 0, 0], [20, 0, 0]],
+                 [[0, 1, 0], [1.5, 1, 0], [3, 1, 0], [20, 1, 0]])
+    every = np.ones(4, dtype=bool)
+    outer = np.array([True, False, True, True])
+    assert list(reduce.overlap_counts(seg, [every, outer])) == [2.0, 0.0]
+
+
+def test_sampled_overlap_count_is_close_to_the_full_count():
+    rng = np.random.default_rng(1)
+    a = rng.uniform(0.0, 30.0, (6000, 3))
+    seg = seg_of(a, a + rng.normal(0.0, 0.5, (6000, 3)), radius=0.5)
+    kept = [np.ones(6000, dtype=bool), rng.random(6000) < 0.5]
+    full = reduce.overlap_counts(seg, kept, sample=10**9)
+    sampled = reduce.overlap_counts(seg, kept, sample=2000)
+    assert full[0] > 1000 and full[1] < 0.4 * full[0]
+    assert np.all(np.abs(sampled - full) <= 0.1 * full)
+
+
+def test_the_split_with_fewer_overlapping_capsules_wins_when_they_cost_more(tmp_path, monkeypatch):
+    # The paper's flower at n = 7 and 0.1 mm: eight-sided facets (the fewest triangles)
+    # keep the n = 6 twigs, 7,813 capsules per section with 216k overlapping pairs;
+    # ten-sided ones absorb them, 4,688 capsules: measured 20.8 s against 11.1 s.
+    from fabricate import spec
+    from conftest import paper_flower
+    path = tmp_path / "f.toml"
+    path.write_text(paper_flower(7, 75.0, 0.4, copies=6))
+    seg = _segments(spec.load(path))
+    seg = replace(seg, radius=np.maximum(seg.radius, 0.225))
+    r = reduce.reduce(seg, 0.1)
+    assert (len(r.segments), r.facet_share, int(r.sides.max())) == (4688, 0.45, 10)
+    monkeypatch.setattr(reduce, "FACET_SHARES", (1.0,))
+    coarse = reduce.reduce(seg, 0.1)  # what the fewest triangles would have chosen
+    assert len(coarse.segments) == 7813
+    assert solids.triangle_count(coarse.sides).sum() < solids.triangle_count(r.sides).sum()
