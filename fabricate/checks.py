@@ -242,7 +242,7 @@ def meeting_boxes(mesh: Mesh, faces: np.ndarray) -> np.ndarray:
     mine = np.take(v, np.take(f, faces, axis=0), axis=0)
     lo, hi = mine.min(axis=1), mine.max(axis=1)
     # one box test per cluster of nearby faces, over the faces its x range meets only
-    # (full boxes of every face cost more than the whole test: 150 MB at 2M faces)
+    # (the boxes of every face, 150 MB at 2M faces, cost more than the test itself)
     _, label = connected_components(cKDTree((lo + hi) / 2.0).sparse_distance_matrix(
         cKDTree((lo + hi) / 2.0), 1.0, output_type="coo_matrix"), directed=False)
     hit = np.zeros(len(f), dtype=bool)
