@@ -90,8 +90,9 @@ def _rasterize(px: np.ndarray, py: np.ndarray, depth: np.ndarray, faces: np.ndar
         xa, ya = np.where(flip, x[:, j], x[:, i]), np.where(flip, y[:, j], y[:, i])
         xb, yb = np.where(flip, x[:, i], x[:, j]), np.where(flip, y[:, i], y[:, j])
         edges.append((xa, ya, xb - xa, yb - ya))
-    zbuf = np.full(w * h, np.inf)
-    nearest = np.full(w * h, -1, dtype=np.int64)
+    # float32 depth, int32 faces: 1600 x 1200 buffers in 15 MB, not 31
+    zbuf = np.full(w * h, np.inf, dtype=np.float32)
+    nearest = np.full(w * h, -1, dtype=np.int32)
     width = np.ceil(x.max(axis=1) - x.min(axis=1)) + 1.0
     load = np.cumsum((bottom - top + 1)[drawn] * width[drawn])  # pixels, at most
     cuts = np.searchsorted(load, np.arange(PASS, load[-1] if len(load) else 0, PASS))
@@ -117,12 +118,13 @@ def _rasterize(px: np.ndarray, py: np.ndarray, depth: np.ndarray, faces: np.ndar
         col = first[run].astype(np.int64) + np.arange(len(run)) - np.repeat(
             np.cumsum(runs) - runs, runs)
         f, r = face[run], row[run]
-        d = z[f, 0] + (col + 0.5 - x[f, 0]) * zx[f] + (r + 0.5 - y[f, 0]) * zy[f]
+        d = (z[f, 0] + (col + 0.5 - x[f, 0]) * zx[f] + (r + 0.5 - y[f, 0]) * zy[f]).astype(
+            np.float32)
         pixel = r * w + col
         np.minimum.at(zbuf, pixel, d)
         won = d == zbuf[pixel]
         nearest[pixel[won]] = f[won]
-    return nearest.reshape(h, w)
+    return nearest.reshape(h, w).astype(np.int64)
 
 
 def thumbnail(png: bytes, size: tuple[int, int] = (256, 256)) -> bytes:
