@@ -39,8 +39,8 @@ def test_the_nearer_face_wins_whatever_the_order():
         assert (owner[0:5, 0:5] == 1 - nearer).all()
 
 
-def test_a_face_larger_than_one_pass_is_drawn_whole(monkeypatch):
-    monkeypatch.setattr(preview, "PASS", 64)  # boxes of 40 x 40 pixels go in strips
+def test_faces_larger_than_one_pass_are_drawn_whole(monkeypatch):
+    monkeypatch.setattr(preview, "PASS", 64)  # one face covers more pixels than a pass
     px, py, d, f = square(0.0, 0.0, 40.0, 1.0)
     assert (preview._rasterize(px, py, d, f, 40, 40) >= 0).all()
 
