@@ -11,7 +11,7 @@ import numpy as np
 import pymeshlab
 
 from .errors import GeometryError
-from .mesh import Mesh
+from .mesh import Mesh, compact
 
 
 @dataclass(frozen=True)
@@ -202,8 +202,7 @@ def _crossing(mesh: Mesh, near: np.ndarray | None) -> np.ndarray:
     # pymeshlab lets go of the GIL, so slabs across x are tested in parallel. Two
     # faces cross at some point p; the slab holding p holds both, as each face
     # reaches from its lowest x to its highest.
-    t = mesh.vertices[:, 0][mesh.faces]
-    lo, hi = t.min(axis=1), t.max(axis=1)
+    lo, hi = _x_range(mesh)
     cut = np.quantile((lo + hi) / 2.0, np.linspace(0.0, 1.0, workers + 1))
     cut[0], cut[-1] = -np.inf, np.inf
     slabs = [np.flatnonzero((lo <= cut[j + 1]) & (hi >= cut[j])) for j in range(workers)]
@@ -216,17 +215,20 @@ def _crossing_among(mesh: Mesh, faces: np.ndarray) -> np.ndarray:
     """(c,) int64 sorted faces of ``faces`` that cross another of them."""
     if not len(faces):
         return faces
-    sub = np.take(mesh.faces, faces, axis=0)
     # only the vertices these faces use: a re-check around a few mended faces would
     # otherwise copy every vertex of the mesh into pymeshlab
-    used = np.zeros(len(mesh.vertices), dtype=bool)
-    used[sub] = True
-    local = (np.cumsum(used) - 1)[sub]
+    used, local = compact(np.take(mesh.faces, faces, axis=0), len(mesh.vertices))
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(vertex_matrix=mesh.vertices[used],
                                face_matrix=local.astype(np.int32)))
     ms.compute_selection_by_self_intersections_per_face()
     return faces[np.flatnonzero(ms.current_mesh().face_selection_array())]
+
+
+def _x_range(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
+    """(f,) float64 lowest and (f,) highest x of every face."""
+    x = np.take(mesh.vertices[:, 0], mesh.faces)
+    return x.min(axis=1), x.max(axis=1)
 
 
 def meeting_boxes(mesh: Mesh, faces: np.ndarray) -> np.ndarray:
@@ -237,8 +239,7 @@ def meeting_boxes(mesh: Mesh, faces: np.ndarray) -> np.ndarray:
     if not len(faces):
         return np.zeros(0, dtype=np.int64)
     v, f = mesh.vertices, mesh.faces
-    x = np.take(v[:, 0], f)
-    lo_x, hi_x = x.min(axis=1), x.max(axis=1)
+    lo_x, hi_x = _x_range(mesh)
     mine = np.take(v, np.take(f, faces, axis=0), axis=0)
     lo, hi = mine.min(axis=1), mine.max(axis=1)
     # one box test per cluster of nearby faces, over the faces its x range meets only

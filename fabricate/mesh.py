@@ -131,7 +131,7 @@ def weld(verts: np.ndarray, faces: np.ndarray, source: np.ndarray | None = None,
     first = _first_equal(verts)
     faces = first[np.asarray(faces, dtype=np.int64)]
     keep = _proper(faces)
-    used, faces = _compact(faces[keep], len(verts))
+    used, faces = compact(faces[keep], len(verts))
     return Mesh(verts[used].astype(np.float64), faces, source[keep], section[keep])
 
 
@@ -157,8 +157,9 @@ def _proper(faces: np.ndarray) -> np.ndarray:
     return (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])
 
 
-def _compact(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
-    """The vertices ``faces`` (f, 3) use, sorted, and the faces renumbered to them."""
+def compact(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
+    """(u,) int64 the vertices ``faces`` (f, 3) use, sorted, and (f, 3) int64 the faces
+    renumbered to them."""
     used = np.bincount(faces.reshape(-1), minlength=n_vertices) > 0
     number = np.cumsum(used) - 1
     return np.flatnonzero(used), number[faces].astype(np.int64)
@@ -202,7 +203,7 @@ def collapse_near(mesh: Mesh, faces: np.ndarray, radius: float) -> tuple[Mesh, n
     ok[_fins(merged, np.flatnonzero(suspect & ok))] = False
     if ok.all() and not len(a):
         return mesh, faces
-    used, faces_ok = _compact(merged[ok], nv)
+    used, faces_ok = compact(merged[ok], nv)
     return (Mesh(mesh.vertices[used], faces_ok, mesh.source[ok], mesh.section[ok]),
             np.flatnonzero(suspect[ok]))
 

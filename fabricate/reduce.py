@@ -189,15 +189,7 @@ def overlap_counts(seg: Segments, kept: list[np.ndarray], sample: int = OVERLAP_
     if len(cand) < 2:
         return np.zeros(len(kept))
     r = seg.radius
-    d = seg.end[cand] - seg.start[cand]
-    spacing = max(float(r[cand].min()), 1e-6)
-    counts = np.minimum(np.ceil(np.linalg.norm(d, axis=1) / spacing).astype(np.int64) + 1,
-                        100_000)
-    owner = cand[np.repeat(np.arange(len(cand)), counts)]
-    first = np.cumsum(counts) - counts
-    local = np.arange(len(owner)) - np.repeat(first, counts)
-    points = seg.start[owner] + (seg.end[owner] - seg.start[owner]) * (
-        local / np.maximum(np.repeat(counts, counts) - 1, 1))[:, None]
+    owner, points, _ = _axis_points(seg, cand)
     chosen = cand
     if len(cand) > sample:
         chosen = np.sort(np.random.default_rng(seed).choice(cand, sample, replace=False))
@@ -251,13 +243,8 @@ def _containers(seg: Segments, rank: np.ndarray,
         return empty
     r = seg.radius
     d = seg.end - seg.start
-    length = np.linalg.norm(d, axis=1)
-    spacing = max(float(r.min()), 1e-6)
-    counts = np.minimum(np.ceil(length / spacing).astype(np.int64) + 1, 100_000)
-    owner = np.repeat(np.arange(n), counts)
-    first = np.cumsum(counts) - counts
-    frac = (np.arange(len(owner)) - first[owner]) / np.maximum(counts[owner] - 1, 1)
-    points = cKDTree(seg.start[owner] + d[owner] * frac[:, None])
+    owner, points, spacing = _axis_points(seg, np.arange(n))
+    points = cKDTree(points)
     # An end point of i within r_j - r_i + slack of j's axis is within that plus half a
     # spacing of one of j's points: one query per radius class of the end points.
     ends = np.concatenate([seg.start, seg.end])
@@ -283,6 +270,19 @@ def _containers(seg: Segments, rank: np.ndarray,
     gap = far + r[i] - r[j]
     ok = gap <= slack
     return i[ok], j[ok], gap[ok]
+
+
+def _axis_points(seg: Segments, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Points along the axes of segments ``idx``, at most their smallest radius apart,
+    both ends included: (p,) int64 owning segment, (p, 3) float64 points, the spacing."""
+    d = seg.end[idx] - seg.start[idx]
+    spacing = max(float(seg.radius[idx].min()), 1e-6)
+    counts = np.minimum(np.ceil(np.linalg.norm(d, axis=1) / spacing).astype(np.int64) + 1,
+                        100_000)
+    local = np.repeat(np.arange(len(idx)), counts)
+    step = np.arange(len(local)) - (np.cumsum(counts) - counts)[local]
+    frac = step / np.maximum(counts[local] - 1, 1)
+    return idx[local], seg.start[idx][local] + d[local] * frac[:, None], spacing
 
 
 def _classes(radius: np.ndarray) -> np.ndarray:

@@ -72,7 +72,8 @@ def test_weld_merges_equal_positions_only():
     soup[0] = (-0.0, 0.0, -0.0)
     mesh = weld(soup, np.arange(len(soup)).reshape(-1, 3))
     assert len(mesh.vertices) == 8 and len(mesh.faces) == 8
-    assert checks.measure(mesh).bodies == 2 and checks.measure(mesh).watertight
+    tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)  # another reader's view
+    assert tm.is_watertight and len(tm.split(only_watertight=False)) == 2
     # the same faces with the positions stored in another order: the same triangles
     again = weld(soup[::-1].copy(), (len(soup) - 1 - np.arange(len(soup))).reshape(-1, 3))
     assert np.array_equal(again.triangles, mesh.triangles)

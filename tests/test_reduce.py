@@ -171,15 +171,32 @@ def test_overlaps_are_counted_per_kept_set():
     assert list(reduce.overlap_counts(seg, [every, outer])) == [2.0, 0.0]
 
 
-def test_sampled_overlap_count_is_close_to_the_full_count():
+def segment_distances(p0, p1, q0, q1):
+    """Exact distances between segments p0-p1 and q0-q1, row by row (clamped closest points)."""
+    u, v, w = p1 - p0, q1 - q0, p0 - q0
+    a, b, c = (u * u).sum(1), (u * v).sum(1), (v * v).sum(1)
+    d, e = (u * w).sum(1), (v * w).sum(1)
+    den = a * c - b * b
+    s = np.clip(np.where(den > 1e-12, (b * e - c * d) / np.maximum(den, 1e-300), 0.0), 0.0, 1.0)
+    t = np.clip((b * s + e) / c, 0.0, 1.0)
+    s = np.clip((b * t - d) / a, 0.0, 1.0)  # back to p's segment for the clamped t
+    return np.linalg.norm(w + s[:, None] * u - t[:, None] * v, axis=1)
+
+
+def test_overlap_count_is_close_to_the_exact_count():
     rng = np.random.default_rng(1)
-    a = rng.uniform(0.0, 30.0, (6000, 3))
-    seg = seg_of(a, a + rng.normal(0.0, 0.5, (6000, 3)), radius=0.5)
-    kept = [np.ones(6000, dtype=bool), rng.random(6000) < 0.5]
+    n = 3000
+    a = rng.uniform(0.0, 20.0, (n, 3))
+    seg = seg_of(a, a + rng.normal(0.0, 0.5, (n, 3)), radius=0.5)
+    kept = [np.ones(n, dtype=bool), rng.random(n) < 0.5]
+    i, j = np.triu_indices(n, 1)  # every pair, measured exactly
+    hit = segment_distances(seg.start[i], seg.end[i], seg.start[j], seg.end[j]) < 1.0
+    exact = np.array([np.count_nonzero(hit & k[i] & k[j]) for k in kept])
     full = reduce.overlap_counts(seg, kept, sample=10**9)
-    sampled = reduce.overlap_counts(seg, kept, sample=2000)
-    assert full[0] > 1000 and full[1] < 0.4 * full[0]
-    assert np.all(np.abs(sampled - full) <= 0.1 * full)
+    sampled = reduce.overlap_counts(seg, kept, sample=1000)
+    assert exact[0] > 1000 and exact[1] < 0.4 * exact[0]
+    assert np.all(full <= exact) and np.all(full >= 0.95 * exact)  # misses only near-misses
+    assert np.all(np.abs(sampled - exact) <= 0.1 * exact)
 
 
 def test_the_split_with_fewer_overlapping_capsules_wins_when_they_cost_more(tmp_path, monkeypatch):
