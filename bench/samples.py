@@ -5,9 +5,11 @@ Not part of the test suite (the suite builds them at reduced counts). Run:
     python3 bench/samples.py [--slice] [--only NAME ...]
 
 Each build is a fresh `fabricate build` process; wall time and peak memory
-(VmHWM) are that process's. The STL is then checked by trimesh and, where
-installed, PrusaSlicer (`--info`, and slicing with --slice). Writes a Markdown
-table to bench/results/samples.md.
+(VmHWM) are that process's; "capsules built" counts the capsules unioned as
+solids of their own, the others being placed as copies of shared sub-structures
+(instances.py). The STL is then checked by trimesh and, where installed,
+PrusaSlicer (`--info`, and slicing with --slice). Writes a Markdown table to
+bench/results/samples.md.
 """
 
 from __future__ import annotations
@@ -60,6 +62,7 @@ def main() -> None:
                 row.update(n=rep["iterations"], segments=rep["segments"],
                            capsules=rep["capsules"], triangles=rep["triangles"],
                            attempts=rep["union_attempts"], mended=rep["defects_mended"],
+                           built=(rep["shared"] or {}).get("capsules_built", rep["capsules"]),
                            trimesh_ok=bool(tm.is_watertight and tm.is_winding_consistent
                                            and len(tm.split(only_watertight=False)) == 1))
                 if slicer:
@@ -76,17 +79,17 @@ def main() -> None:
                 row["error"] = tail
             rows.append(row)
             print(json.dumps(row), flush=True)
-    lines = ["| sample | n | segments | capsules | triangles | union attempts | defects mended "
-             "| wall s | peak MB | trimesh closed, 1 body | PrusaSlicer manifold |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| sample | n | segments | capsules | capsules built | triangles | union attempts "
+             "| defects mended | wall s | peak MB | trimesh closed, 1 body | PrusaSlicer manifold |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if r["exit"] == 0:
             lines.append(f"| {r['sample']} | {r['n']} | {r['segments']:,} | {r['capsules']:,} | "
-                         f"{r['triangles']:,} | {r['attempts']} | {r['mended']} | "
+                         f"{r['built']:,} | {r['triangles']:,} | {r['attempts']} | {r['mended']} | "
                          f"{r['seconds']:.1f} | {r['peak_mb']:.0f} | "
                          f"{'yes' if r['trimesh_ok'] else 'NO'} | {r.get('slicer_manifold', '-')} |")
         else:
-            lines.append(f"| {r['sample']} | | | | | | | {r['seconds']:.1f} | {r['peak_mb']:.0f} | "
+            lines.append(f"| {r['sample']} | | | | | | | | {r['seconds']:.1f} | {r['peak_mb']:.0f} | "
                          f"exit {r['exit']}: {r['error']} | |")
     (ROOT / "bench" / "results").mkdir(parents=True, exist_ok=True)
     (ROOT / "bench" / "results" / "samples.md").write_text("\n".join(lines) + "\n")

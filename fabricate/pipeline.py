@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from . import (__version__, analysis, checks, colors, export, finish, lsystem, materials,
-               preview, reduce, report, solids, turtle, union)
+from . import (__version__, analysis, checks, colors, export, finish, instances, lsystem,
+               materials, preview, reduce, report, solids, turtle, union)
 from .errors import FabricateError, GeometryError, SpecError
 from .mesh import Mesh, collapse_near, collapse_slivers, from_manifold
 from .profiles import Profile, Tolerances
@@ -33,6 +33,8 @@ MAX_SEGMENTS = 2_000_000
 MAX_CAPSULES = 60_000
 # Re-rolling the capsules whose faces came out self-intersecting (see solids.py).
 MAX_ATTEMPTS = 6
+# ... of which the first ones may union shared sub-structures once each (instances.py).
+SHARED_ATTEMPTS = 2
 ROLL_SEED = 20261215
 # Defects left by rounding are mended by merging vertices closer than these shares
 # of the tolerance (mesh.collapse_near): radius 0 removes only fins (thin pockets
@@ -179,6 +181,13 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
             base = replace(base, radius=np.maximum(base.radius, tol.min_radius))
         plan_r = reduce.reduce(base, tol.chord_error)
         reduced = plan_r.segments
+        shared = None
+        # copies of a sub-structure are turned, which from_manifold would read as
+        # turns into other sections; regions rebuild the union from every capsule
+        if isinstance(spec.lsystem.axiom, str) and not multi_material and not (
+                spec.color_by == "section" and spec.copies > 1):
+            shared = instances.find(spec.lsystem.axiom, spec.lsystem.grammar, iterations, base,
+                                    reduced, plan_r.sides, plan_r.span)
     if len(reduced) * spec.copies > MAX_CAPSULES:
         raise SpecError(f"lsystem.iterations: the figure keeps {len(reduced) * spec.copies:,} "
                         f"capsules after reduction, more than the limit of {MAX_CAPSULES:,}; "
@@ -193,7 +202,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
     with stage("union"):
         _, mesh, verification, attempts, simplified, info = _solidify_verified(
             reduced, plan_r.sides, poly, spec.copies, tol, PLATE_FEATURES * 2.0 * tol.min_radius,
-            plan, simplify=not multi_material, keep_solid=multi_material)
+            plan, simplify=not multi_material, keep_solid=multi_material, shared=shared)
     size = mesh.bounds()[1] - mesh.bounds()[0]
     finish.check_fits(size, tol.build_volume, profile.name)
     with stage("analysis"):
@@ -237,6 +246,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         "reduction": {"merged": plan_r.merged * spec.copies, "buried": plan_r.buried * spec.copies,
                       "absorbed": plan_r.absorbed * spec.copies,
                       "facet_share": plan_r.facet_share},
+        "shared": info["shared"],
         "thickened": int(thin.sum()) * spec.copies,
         "triangles": verification.triangles,
         "volume_mm3": verification.volume_mm3,
@@ -409,7 +419,7 @@ def _deviation(exact: Mesh, simplified: Mesh) -> float:
 
 def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies: int,
                        tol: Tolerances, thickness: float, plan: _Plan, simplify: bool = True,
-                       keep_solid: bool = True):
+                       keep_solid: bool = True, shared: instances.Shared | None = None):
     """Union, simplify, finish (islands, orientation, base), place and verify; mend
     what rounding left (:func:`_mend`), re-roll the capsules of defects that stay.
 
@@ -418,6 +428,10 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
     cost of the whole.
     The section is simplified before the rotation, and the simplified one used only
     where it pays (SIMPLIFY_GAIN), stays within the tolerance and verifies.
+    With ``shared`` the section is unioned from its shared sub-structures
+    (:func:`union.shared`) for the first SHARED_ATTEMPTS attempts, re-rolled the
+    same way (a capsule turns in every copy at once); the ones after union every
+    capsule, as a re-roll cannot part two copies' coplanar facets.
     Returns (manifold or None without ``keep_solid``, mesh, verification, attempts,
     simplified, info);
     ``info["deviation"]`` is the Hausdorff distance (mm) of the simplified section
@@ -428,11 +442,16 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
     plate_parts, plate_owner = solids.plates(poly, thickness)
     last: checks.Verification | None = None
     for attempt in range(1, MAX_ATTEMPTS + 1):
-        parts = solids.capsules(seg, tol.chord_error, roll, sides)
-        id_to_source = {p.original_id(): i for i, p in enumerate(parts)}
+        built = np.arange(len(seg)) if shared is None else shared.build
+        parts = solids.capsules(seg if shared is None else seg.select(built), tol.chord_error,
+                                roll[built], sides[built])
+        id_to_source = {p.original_id(): int(i) for i, p in zip(built, parts)}
         for k, p in enumerate(plate_parts):
-            id_to_source[p.original_id()] = len(parts) + k
-        exact = union.section(parts + plate_parts)
+            id_to_source[p.original_id()] = len(seg) + k
+        if shared is None:
+            exact = union.section(parts + plate_parts)
+        else:
+            exact = union.shared(shared, dict(zip(built.tolist(), parts)), plate_parts)
         section_mesh = None
         if copies > 1:
             # once, on the section: its rotated copies gained no slivers in the
@@ -456,7 +475,10 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
             for one in ([simple] if simple is not None else []) + [exact]:
                 solid, info, mesh, v = _whole(one, copies, plan, tol, id_to_source, keep_solid)
                 if v.ok:
-                    info["parts"] = parts + plate_parts
+                    info["parts"] = parts + plate_parts  # every capsule, as shared is None
+                    info["shared"] = None if shared is None else {
+                        "solids": len(shared.groups), "copies": shared.copies,
+                        "capsules_built": len(shared.build)}
                     info["plate_owner"] = np.asarray(plate_owner, dtype=np.int64)
                     info["deviation"] = deviation if one is simple else 0.0
                     return solid, mesh, v, attempt, one is simple, info
@@ -466,6 +488,10 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
         # and pinched edges: turn the capsules involved to other angles and union again.
         involved = np.unique(bad_mesh.source[list(bad.bad_faces)])
         involved = involved[(involved >= 0) & (involved < len(seg))]
+        if shared is not None and (attempt >= SHARED_ATTEMPTS or bad.boundary_edges
+                                   or not len(involved)):
+            shared = None
+            continue
         if bad.boundary_edges or not len(involved):
             break
         roll = roll.copy()

@@ -39,9 +39,15 @@ def merge_collinear(seg: Segments) -> Segments:
     The merged segment keeps the smallest depth and the colour of the segment
     that starts it; zero-length segments are kept as they are.
     """
+    return _merge(seg)[0]
+
+
+def _merge(seg: Segments) -> tuple[Segments, np.ndarray]:
+    """:func:`merge_collinear`, and (m, 2) int64: the first and last of the drawn
+    segments each merged one covers (indices into ``seg``)."""
     n = len(seg)
     if n < 2:
-        return seg
+        return seg, np.repeat(np.arange(n, dtype=np.int64)[:, None], 2, axis=1)
     d = seg.end - seg.start
     length = np.linalg.norm(d, axis=1)
     ok = length > 1e-12
@@ -87,6 +93,10 @@ def merge_collinear(seg: Segments) -> Segments:
     depth = np.minimum.reduceat(seg.depth[idx], np.flatnonzero(new_run)) if m else \
         np.zeros(0, np.int64)
     points = np.flatnonzero(~ok)
+    starts = np.flatnonzero(new_run)
+    span = np.vstack([np.column_stack([np.minimum.reduceat(idx, starts),
+                                       np.maximum.reduceat(idx, starts)]) if m else
+                      np.zeros((0, 2), np.int64), np.column_stack([points, points])])
     src = np.concatenate([firsts, points])
     start = np.vstack([lo_p[firsts], seg.start[points]])
     end = np.vstack([hi_p[lasts], seg.end[points]])
@@ -95,7 +105,8 @@ def merge_collinear(seg: Segments) -> Segments:
     return Segments(np.ascontiguousarray(start[order]), np.ascontiguousarray(end[order]),
                     seg.radius[src][order],
                     np.concatenate([depth, seg.depth[points]]).astype(np.int64)[order],
-                    seg.section[src][order], seg.color[src][order])
+                    seg.section[src][order], seg.color[src][order]), \
+        np.ascontiguousarray(span[order].astype(np.int64))
 
 
 # Shares of the tolerance the facets may use; the rest is left for absorbing. Finer
@@ -127,6 +138,8 @@ class Reduced:
         exactly; capsules inside one only once shrunk by the tolerance.
     facet_share : float
         Share of the tolerance the facets use (the rest was available for absorbing).
+    span : (m, 2) int64
+        The first and last drawn segment (indices into the input) each kept one covers.
     """
 
     segments: Segments
@@ -135,6 +148,7 @@ class Reduced:
     buried: int
     absorbed: int
     facet_share: float
+    span: np.ndarray
 
 
 def reduce(seg: Segments, tolerance: float, exact: bool = False) -> Reduced:
@@ -151,7 +165,7 @@ def reduce(seg: Segments, tolerance: float, exact: bool = False) -> Reduced:
     ``exact``. A capsule is only removed into a fatter, or equally fat and longer,
     capsule that is itself kept, so no two remove each other.
     """
-    merged = merge_collinear(seg)
+    merged, span = _merge(seg)
     n = len(merged)
     r = merged.radius
     shares = (1.0,) if exact else FACET_SHARES
@@ -171,7 +185,8 @@ def reduce(seg: Segments, tolerance: float, exact: bool = False) -> Reduced:
     keep = ~removed
     return Reduced(merged.select(keep) if removed.any() else merged, sides[keep],
                    merged=len(seg) - n, buried=int(exact_into.sum()),
-                   absorbed=int(removed.sum() - exact_into.sum()), facet_share=share)
+                   absorbed=int(removed.sum() - exact_into.sum()), facet_share=share,
+                   span=span[keep])
 
 
 def overlap_counts(seg: Segments, kept: list[np.ndarray], sample: int = OVERLAP_SAMPLE,

@@ -53,7 +53,7 @@ class Segments:
         return len(self.radius)
 
     def select(self, mask: np.ndarray) -> "Segments":
-        """The rows where ``mask`` (n,) bool is true."""
+        """The rows where ``mask`` (n,) bool is true, or the rows ``mask`` (k,) int64 lists."""
         return Segments(self.start[mask], self.end[mask], self.radius[mask],
                         self.depth[mask], self.section[mask], self.color[mask])
 

@@ -8,11 +8,12 @@ would differ) and costs one section's union plus the seams.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import manifold3d as m3d
 
 from .errors import GeometryError
+from .instances import Item, Shared
 
 
 def solidify(parts: Sequence[m3d.Manifold], copies: int = 1) -> m3d.Manifold:
@@ -32,6 +33,31 @@ def section(parts: Sequence[m3d.Manifold]) -> m3d.Manifold:
         if p.status() != m3d.Error.NoError:
             raise GeometryError(f"capsule {i} is invalid: manifold3d status {p.status().name}")
     return m3d.Manifold.batch_boolean(list(parts), m3d.OpType.Add)
+
+
+def shared(plan: Shared, parts: Mapping[int, m3d.Manifold],
+           extra: Sequence[m3d.Manifold] = ()) -> m3d.Manifold:
+    """One section from ``plan`` (:func:`instances.find`): each shared solid unioned
+    once, then placed as rigid copies; ``parts`` maps kept capsules to their solids
+    (every one in ``plan.build``), ``extra`` joins the section's own union."""
+    for i, p in parts.items():
+        if p.status() != m3d.Error.NoError:
+            raise GeometryError(f"capsule {i} is invalid: manifold3d status {p.status().name}")
+    done: list[m3d.Manifold] = []
+
+    def solid(item: Item) -> m3d.Manifold:
+        if item.group < 0:
+            return parts[item.index]
+        g = done[item.group]
+        return g if item.transform is None else g.transform(item.transform)
+
+    for items in plan.groups:
+        done.append(_batch([solid(it) for it in items]))
+    return _batch([solid(it) for it in plan.root] + list(extra))
+
+
+def _batch(parts: list[m3d.Manifold]) -> m3d.Manifold:
+    return parts[0] if len(parts) == 1 else m3d.Manifold.batch_boolean(parts, m3d.OpType.Add)
 
 
 def around(one: m3d.Manifold, copies: int) -> m3d.Manifold:

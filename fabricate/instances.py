@@ -1,0 +1,274 @@
+"""Repeated sub-structures of a D0L derivation, so each is unioned once.
+
+After n rewrites of a D0L system every module X of the string from k steps
+before has become the same substring, X rewritten k times; the turtle draws it
+wherever X stood, moved and turned with the turtle. The seed flower at n = 6 is
+five moved copies of one drawing of F rewritten five times, each of those five
+of F rewritten four times, and so on: one section of 7,813 kept capsules holds
+only a dozen different sub-structures. A batched union of all capsules redoes
+each of them everywhere it appears (manifold3d's union costs about the
+triangles times the depth of its merge tree); unioning each once and placing
+rigid copies costs about the triangles of the result (flower n = 6: 25 s -> 1 s).
+
+What is built is still exactly the kept capsules of :mod:`reduce`: a
+placement is used as a copy only when every kept capsule inside it is, to
+1e-7 mm, the image under one rigid motion of the kept capsule in the same place
+of the first placement of that sub-structure (same radius, sides, depth and
+colour, from the same drawn segments). Merged trunks that run across placements,
+capsules absorbed in one place and not in another, tropism, ``$``: any of these
+make placements differ, and those are then built from their own capsules, as
+without this module. The copy's polygonal capsules are turned with it, so its
+facets differ from the ones built in place, within the same tolerance.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .lsystem import Grammar
+from .segments import Segments
+
+# Placements (the derivation tree's nodes) beyond this are not searched: the walk is
+# Python, about a microsecond a module.
+MAX_NODES = 400_000
+# Two placements are copies when their capsules' end points agree to this (mm).
+EPS = 1e-7
+# Different kept contents tried per sub-structure before the rest are built in place.
+MAX_CLASSES = 4
+# Drawn segments of a placement used to fit its rigid motion (the fit is checked on
+# every kept capsule afterwards).
+FIT_SEGMENTS = 32
+
+
+@dataclass(frozen=True)
+class Item:
+    """One part of a union: kept capsule ``index`` (``group`` -1), or shared solid
+    ``group`` moved by ``transform`` ((3, 4) float64, columns the images of x, y, z
+    and the translation; None: where it was built)."""
+
+    index: int
+    group: int = -1
+    transform: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Shared:
+    """How to union one section's kept capsules, shared sub-structures built once.
+
+    Attributes
+    ----------
+    groups : tuple of tuple of Item
+        The shared solids, each the union of its items; a group's items refer only
+        to groups before it.
+    root : tuple of Item
+        The section: the union of these.
+    build : (b,) int64
+        Sorted kept capsules the items use; the others are only present as copies.
+    copies : int
+        Items that place a shared solid somewhere other than where it was built.
+    """
+
+    groups: tuple[tuple[Item, ...], ...]
+    root: tuple[Item, ...]
+    build: np.ndarray
+    copies: int
+
+
+def find(axiom: str, grammar: Grammar, iterations: int, drawn: Segments, kept: Segments,
+         sides: np.ndarray, span: np.ndarray) -> Shared | None:
+    """The shared sub-structures of one section, or None where nothing repeats.
+
+    drawn : the turtle's segments of the section, in drawing order.
+    kept, sides, span : the reduced capsules (:class:`reduce.Reduced`): each covers
+        drawn segments span[i, 0] .. span[i, 1].
+    The grammar must be plain (D0L) and the derived string free of ``%`` (a cut
+    changes which of a substring's segments are drawn).
+    """
+    succ = {r.predecessor.symbol: r.successor_text for r in grammar.rules}
+    if not grammar.plain or "%" in axiom or any("%" in t for t in succ.values()):
+        return None
+    tree = _tree(axiom, succ, iterations)
+    if tree is None or tree.s1[0] != len(drawn):
+        return None
+    owner = _owners(tree, span)
+    cls, rep, motion = _classes(tree, drawn, kept, sides, span)
+    members = np.bincount(cls[cls >= 0], minlength=len(rep))
+    shared = members >= 2
+    if not shared.any():
+        return None
+    owned: dict[int, list[int]] = {}
+    for c in np.argsort(span[:, 0], kind="stable"):
+        owned.setdefault(int(owner[c]), []).append(int(c))
+    children: dict[int, list[int]] = {}
+    for node in range(1, len(tree.parent)):
+        children.setdefault(int(tree.parent[node]), []).append(node)
+
+    groups: list[tuple[Item, ...]] = []
+    group_of: dict[int, int] = {}  # class -> group
+    copies = 0
+
+    def expand(node: int) -> list[Item]:
+        nonlocal copies
+        items = [Item(c) for c in owned.get(node, ())]
+        for ch in children.get(node, ()):
+            k = int(cls[ch])
+            if k >= 0 and shared[k]:
+                if k not in group_of:
+                    groups.append(tuple(expand(int(rep[k]))))
+                    group_of[k] = len(groups) - 1
+                moved = bool(ch != rep[k])
+                copies += moved
+                items.append(Item(-1, group_of[k], motion[ch] if moved else None))
+            else:
+                items += expand(ch)
+        return items
+
+    root = tuple(expand(0))
+    build = sorted({it.index for g in (*groups, root) for it in g if it.group < 0})
+    return Shared(tuple(groups), root, np.asarray(build, dtype=np.int64), copies)
+
+
+@dataclass(frozen=True)
+class _Tree:
+    """The derivation's placements (nodes): node 0 is the axiom, every other one a
+    module that still had ``k`` rewrites to go and drew at least two segments.
+    key (p,) int64 the (symbol, k) of each; s0, s1 (p,) int64 the drawn segments
+    s0 .. s1 - 1 it drew; parent (p,) int64 (-1 for the axiom); parents come first."""
+
+    key: np.ndarray
+    s0: np.ndarray
+    s1: np.ndarray
+    parent: np.ndarray
+
+
+def _tree(axiom: str, succ: dict[str, str], n: int) -> _Tree | None:
+    drawn: dict[tuple[str, int], int] = {}
+
+    def count(sym: str, k: int) -> int:
+        got = drawn.get((sym, k))
+        if got is None:
+            if k == 0 or sym not in succ:
+                got = int(sym in "FG")
+            else:
+                got = sum(count(c, k - 1) for c in succ[sym])
+            drawn[(sym, k)] = got
+        return got
+
+    for k in range(n + 1):  # bottom up: no deep recursion
+        for sym in set(succ) | set(axiom):
+            count(sym, k)
+    keys: dict[tuple[str, int], int] = {}
+    key, s0, s1, parent = [-1], [0], [sum(count(c, n) for c in axiom)], [-1]
+    todo = [(0, axiom, n)]
+    while todo:
+        node, body, k = todo.pop()
+        off = s0[node]
+        for c in body:
+            d = count(c, k)
+            if d >= 2 and k >= 1 and c in succ:
+                if len(key) >= MAX_NODES:
+                    return None
+                key.append(keys.setdefault((c, k), len(keys)))
+                s0.append(off)
+                s1.append(off + d)
+                parent.append(node)
+                todo.append((len(key) - 1, succ[c], k - 1))
+            off += d
+    return _Tree(*(np.asarray(a, dtype=np.int64) for a in (key, s0, s1, parent)))
+
+
+def _owners(tree: _Tree, span: np.ndarray) -> np.ndarray:
+    """(m,) int64 the deepest placement that holds every drawn segment of each capsule."""
+    deepest = np.zeros(int(tree.s1[0]), dtype=np.int64)
+    for node in range(1, len(tree.key)):  # parents first: children overwrite them
+        deepest[tree.s0[node]:tree.s1[node]] = node
+    owner = deepest[span[:, 0]] if len(span) else np.zeros(0, np.int64)
+    out = tree.s1[owner] <= span[:, 1]
+    while out.any():
+        owner[out] = tree.parent[owner[out]]
+        out = tree.s1[owner] <= span[:, 1]
+    return owner
+
+
+def _classes(tree: _Tree, drawn: Segments, kept: Segments, sides: np.ndarray,
+             span: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sort the placements of each sub-structure into copies of a few representatives.
+
+    Returns (p,) int64 class of each placement (-1: the axiom's), (c,) int64 the
+    representative placement of each class, (p, 3, 4) float64 the rigid motion
+    from its representative to each placement (identity for the representatives).
+    """
+    p = len(tree.key)
+    cls = np.full(p, -1, dtype=np.int64)
+    motion = np.broadcast_to(np.eye(3, 4), (p, 3, 4)).copy()
+    reps: list[int] = []
+    by_lo = np.argsort(span[:, 0], kind="stable")
+    lo_sorted = span[by_lo, 0]
+    ends = np.stack([kept.start, kept.end], axis=1)  # (m, 2, 3)
+    attrs = np.column_stack([kept.radius.view(np.int64), sides, kept.depth, kept.color])
+    order = np.argsort(tree.key[1:], kind="stable") + 1
+    bounds = np.flatnonzero(np.diff(tree.key[order])) + 1
+    for nodes in np.split(order, bounds):
+        if len(nodes) < 2:
+            continue
+        size = int(tree.s1[nodes[0]] - tree.s0[nodes[0]])
+        pick = np.unique(np.linspace(0, size - 1, min(size, FIT_SEGMENTS)).astype(np.int64))
+        at = tree.s0[nodes][:, None] + pick[None, :]
+        pts = np.concatenate([drawn.start[at], drawn.end[at]], axis=1)  # (g, 2q, 3)
+        inside = []
+        for node in nodes:
+            a, b = np.searchsorted(lo_sorted, [tree.s0[node], tree.s1[node]])
+            c = by_lo[a:b]
+            inside.append(c[span[c, 1] < tree.s1[node]])
+        left = np.arange(len(nodes))
+        for _ in range(MAX_CLASSES):
+            if len(left) < 2:
+                break
+            r = left[0]
+            rot, shift, err = _fit(pts[r], pts[left])
+            same = err <= EPS
+            ci = inside[r]
+            for j in np.flatnonzero(same):
+                cj = inside[left[j]]
+                same[j] = (len(cj) == len(ci) and np.array_equal(attrs[cj], attrs[ci])
+                           and _maps(rot[j], shift[j], ends[ci], ends[cj]))
+            same[0] = True
+            k = len(reps)
+            reps.append(int(nodes[r]))
+            cls[nodes[left[same]]] = k
+            motion[nodes[left[same]]] = np.concatenate([rot[same], shift[same][:, :, None]],
+                                                        axis=2)
+            motion[nodes[r]] = np.eye(3, 4)
+            left = left[~same]
+    return cls, np.asarray(reps, dtype=np.int64), motion
+
+
+def _fit(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The rotations and translations best taking points ``a`` (q, 3) onto each of
+    ``b`` (g, q, 3) (Kabsch, reflections excluded), and the largest distance left.
+
+    Returns (g, 3, 3) rotation, (g, 3) translation, (g,) float64 error (mm).
+    """
+    ca, cb = a.mean(axis=0), b.mean(axis=1)
+    h = np.einsum("qi,gqj->gij", a - ca, b - cb[:, None, :])
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(np.einsum("gji,gkj->gik", vt, u)))
+    d[d == 0] = 1.0
+    fix = np.ones((len(b), 3))
+    fix[:, 2] = d
+    rot = np.einsum("gji,gj,gkj->gik", vt, fix, u)
+    shift = cb - np.einsum("gij,j->gi", rot, ca)
+    moved = np.einsum("gij,qj->gqi", rot, a) + shift[:, None, :]
+    err = np.sqrt(np.max(np.sum((moved - b) ** 2, axis=2), axis=1))
+    return rot, shift, err
+
+
+def _maps(rot: np.ndarray, shift: np.ndarray, a: np.ndarray, b: np.ndarray) -> bool:
+    """True when the motion takes each capsule axis of ``a`` (c, 2, 3) onto the one of
+    ``b`` in the same row, in either direction, to EPS."""
+    moved = a @ rot.T + shift
+    same = np.max(np.linalg.norm(moved - b, axis=2), axis=1)
+    turned = np.max(np.linalg.norm(moved - b[:, ::-1], axis=2), axis=1)
+    return bool(np.all(np.minimum(same, turned) <= EPS))

@@ -1,0 +1,181 @@
+"""Shared sub-structures: the plan places exactly the kept capsules, each once."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import manifold3d as m3d
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial import cKDTree
+
+from fabricate import instances, pipeline, profiles, reduce, solids, spec, turtle, union
+from fabricate.profiles import Tolerances
+
+from conftest import paper_flower, write_spec
+
+TOL = Tolerances.from_profile(profiles.load("prusa-mk4"))
+
+
+def _section(text: str):
+    s = spec.loads(text)
+    mods, n = pipeline.derive(s)
+    drawn, _ = turtle.interpret(mods, s.turtle, s.lsystem.angle, n)
+    drawn = replace(drawn, radius=np.maximum(drawn.radius, TOL.min_radius))
+    r = reduce.reduce(drawn, TOL.chord_error)
+    shared = instances.find(s.lsystem.axiom, s.lsystem.grammar, n, drawn, r.segments, r.sides,
+                            r.span)
+    return r, shared
+
+
+def _placed(shared: instances.Shared) -> list[tuple[int, np.ndarray]]:
+    """Every capsule the plan puts in the section: (kept index, (3, 4) motion)."""
+    out: list[tuple[int, np.ndarray]] = []
+
+    def walk(items, motion):
+        for it in items:
+            t = motion if it.transform is None else motion @ np.vstack([it.transform,
+                                                                         [0, 0, 0, 1]])
+            if it.group < 0:
+                out.append((it.index, t))
+            else:
+                walk(shared.groups[it.group], t)
+
+    walk(shared.root, np.eye(4))
+    return out
+
+
+def _assert_covers(r: reduce.Reduced, shared: instances.Shared) -> None:
+    """The placed capsules are the kept ones: same count, and each kept capsule is some
+    placed capsule's image, with the same radius and sides, to 1e-6 mm."""
+    kept = r.segments
+    placed = _placed(shared)
+    assert len(placed) == len(kept)
+    idx = np.array([i for i, _ in placed])
+    t = np.array([m for _, m in placed])
+    a = np.einsum("kij,kj->ki", t[:, :3, :3], kept.start[idx]) + t[:, :3, 3]
+    b = np.einsum("kij,kj->ki", t[:, :3, :3], kept.end[idx]) + t[:, :3, 3]
+    dist, match = cKDTree((a + b) / 2).query((kept.start + kept.end) / 2)
+    assert dist.max() < 1e-6
+    assert len(np.unique(match)) == len(kept)  # one each
+    ends = np.minimum(np.linalg.norm(a[match] - kept.start, axis=1)
+                      + np.linalg.norm(b[match] - kept.end, axis=1),
+                      np.linalg.norm(b[match] - kept.start, axis=1)
+                      + np.linalg.norm(a[match] - kept.end, axis=1))
+    assert ends.max() < 1e-6
+    assert np.array_equal(kept.radius[idx[match]], kept.radius)
+    assert np.array_equal(r.sides[idx[match]], r.sides)
+    assert np.array_equal(kept.color[idx[match]], kept.color)
+
+
+@pytest.mark.parametrize("n", [2, 4, 5])
+def test_flower_plan_places_every_kept_capsule_once(n):
+    r, shared = _section(paper_flower(n, 75, 0.4))
+    assert shared is not None and shared.copies > 0
+    if n >= 4:
+        assert len(shared.build) < len(r.segments) / 4  # most capsules are copies
+    _assert_covers(r, shared)
+
+
+def test_trunks_merged_across_placements_are_built_once():
+    # the flower's trunk F F F is one merged capsule over three placements; it belongs
+    # to the placement that holds all three, and the placements under it differ from
+    # the branch placements that keep their own trunks
+    r, shared = _section(paper_flower(3, 75, 0.4))
+    longest = np.argmax(np.linalg.norm(r.segments.end - r.segments.start, axis=1))
+    assert np.isclose(np.linalg.norm(r.segments.end[longest] - r.segments.start[longest]), 75)
+    assert sum(1 for i, _ in _placed(shared) if i == longest) == 1
+    _assert_covers(r, shared)
+
+
+def test_tropism_bends_placements_apart_and_the_plan_still_covers():
+    # tropism turns every segment towards the ground by an amount that depends on its
+    # absolute heading: placements are no longer rigid copies of each other
+    text = paper_flower(4, 75, 0.4, extra="elasticity = 0.05\n")  # tropism defaults to -z
+    r, shared = _section(text)
+    if shared is not None:
+        _assert_covers(r, shared)
+    _, straight = _section(paper_flower(4, 75, 0.4))
+    assert shared is None or shared.copies < straight.copies
+
+
+@pytest.mark.parametrize("rules", [
+    '["F(x) -> F(x/3)[+F(x/3)]F(x/3)"]',          # parametric: not D0L
+    '["F -> F[+F]F : 0.5", "F -> F[-F]F : 0.5"]',   # stochastic
+    '["F -> F[+F]F%"]',                              # a cut
+])
+def test_only_plain_systems_without_cuts_are_shared(rules):
+    axiom = "F(75)" if "x" in rules else "F"
+    text = (f'[lsystem]\naxiom = "{axiom}"\niterations = 3\nangle = 30\nrules = {rules}\n'
+            "[turtle]\nstep = 75\nstep_scale = 0.3333333333333333\nradius = 0.4\n")
+    try:
+        s = spec.loads(text)
+    except Exception as exc:  # a grammar our spec refuses is not a case for this test
+        pytest.skip(f"spec refused: {exc}")
+    mods, n = pipeline.derive(s)
+    drawn, _ = turtle.interpret(mods, s.turtle, s.lsystem.angle, n)
+    r = reduce.reduce(drawn, TOL.chord_error)
+    if not isinstance(s.lsystem.axiom, str):
+        return  # the pipeline only asks for plain string axioms
+    assert instances.find(s.lsystem.axiom, s.lsystem.grammar, n, drawn, r.segments, r.sides,
+                          r.span) is None
+
+
+def test_shared_union_is_the_flat_union_within_the_tolerance():
+    r, shared = _section(paper_flower(4, 75, 0.4))
+    roll = np.random.default_rng(3).uniform(0, 2 * np.pi, len(r.segments))
+    caps = solids.capsules(r.segments, TOL.chord_error, roll, r.sides)
+    flat = union.section(caps)
+    mine = union.shared(shared, {int(i): caps[i] for i in shared.build})
+    assert mine.status() == m3d.Error.NoError and len(mine.decompose()) == 1
+    # both lie between the round capsules shrunk by the tolerance and the round ones
+    assert abs(mine.volume() - flat.volume()) <= TOL.chord_error * flat.surface_area()
+    assert abs(mine.volume() - flat.volume()) / flat.volume() < 0.01
+
+
+def _build(tmp_path, text, name):
+    s = spec.load(write_spec(tmp_path, text, f"{name}.toml"))
+    return pipeline.build(s, profiles.load("prusa-mk4"), tmp_path / name, preview_png=False)
+
+
+def test_pipeline_builds_shared_and_flat_to_the_same_printable_solid(tmp_path, monkeypatch):
+    text = paper_flower(4, 60, 0.4, copies=6)
+    shared = _build(tmp_path, text, "shared")
+    assert shared.report["shared"]["copies"] > 0
+    monkeypatch.setattr(instances, "find", lambda *a, **k: None)
+    flat = _build(tmp_path, text, "flat")
+    assert flat.report["shared"] is None
+    a, b = (trimesh.load(next(p for p in x.outputs if p.suffix == ".stl")) for x in (shared, flat))
+    assert a.is_watertight and b.is_watertight and a.body_count == 1
+    assert abs(a.volume - b.volume) <= TOL.chord_error * b.area
+    rep = json.loads((tmp_path / "shared" / f"{shared.report['name']}.report.json").read_text())
+    assert rep["shared"] == shared.report["shared"]
+
+
+@pytest.mark.parametrize("failures, shared", [(1, True), (2, False)])
+def test_failed_shared_attempts_re_roll_then_union_every_capsule(tmp_path, monkeypatch,
+                                                                 failures, shared):
+    real, calls = pipeline._whole, []
+
+    def failing(*args, **kwargs):
+        solid, info, mesh, v = real(*args, **kwargs)
+        calls.append(v.self_intersecting_faces)
+        if len(calls) <= failures:  # as if face 0 had crossed another
+            v = replace(v, self_intersecting_faces=1, bad_faces=(0,))
+        return solid, info, mesh, v
+
+    monkeypatch.setattr(pipeline, "_whole", failing)
+    built = _build(tmp_path, paper_flower(3, 60, 0.4, copies=6), "fallback")
+    assert len(calls) == failures + 1 == built.report["union_attempts"]
+    assert (built.report["shared"] is not None) == shared
+    assert built.report["bodies"] == 1
+
+
+def test_section_colours_and_multi_material_union_every_capsule(tmp_path):
+    colored = _build(tmp_path, paper_flower(3, 60, 0.4, copies=6,
+                                            extra='[output]\ncolor_by = "section"\n'), "sec")
+    assert colored.report["shared"] is None and colored.report["colors"] == 6
+    depth = _build(tmp_path, paper_flower(3, 60, 0.4, copies=6), "depth")
+    assert depth.report["shared"] is not None
