@@ -190,6 +190,11 @@ def topology(mesh: Mesh) -> Topology:
 
 # Below this many faces one pymeshlab call is as fast as splitting the work.
 PARALLEL_FACES = 100_000
+# ... and the faces are cut into this many slabs per worker: pymeshlab's test is
+# faster on smaller meshes (measured on the flower's whole, 2 workers: 2 slabs
+# 6.0-6.5 s, 8 slabs 5.0 s, 16 slabs 5.8 s at n = 6; 2 and 8 slabs 1.38 and 1.24 s
+# at n = 5).
+SLABS_PER_WORKER = 4
 
 
 def _crossing(mesh: Mesh, near: np.ndarray | None) -> np.ndarray:
@@ -203,9 +208,10 @@ def _crossing(mesh: Mesh, near: np.ndarray | None) -> np.ndarray:
     # faces cross at some point p; the slab holding p holds both, as each face
     # reaches from its lowest x to its highest.
     lo, hi = _x_range(mesh)
-    cut = np.quantile((lo + hi) / 2.0, np.linspace(0.0, 1.0, workers + 1))
+    n = SLABS_PER_WORKER * workers
+    cut = np.quantile((lo + hi) / 2.0, np.linspace(0.0, 1.0, n + 1))
     cut[0], cut[-1] = -np.inf, np.inf
-    slabs = [np.flatnonzero((lo <= cut[j + 1]) & (hi >= cut[j])) for j in range(workers)]
+    slabs = [np.flatnonzero((lo <= cut[j + 1]) & (hi >= cut[j])) for j in range(n)]
     with ThreadPoolExecutor(workers) as pool:
         found = list(pool.map(lambda slab: _crossing_among(mesh, slab), slabs))
     return np.unique(np.concatenate(found))

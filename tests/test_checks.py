@@ -138,3 +138,16 @@ def test_an_edge_of_three_faces_is_non_manifold():
     t = checks.topology(mesh_from(v, f))
     assert t.non_manifold_edges == 1 and t.boundary_edges == 2 and t.genus == -1
     assert {0, len(f) - 1} <= set(t.bad_faces.tolist())
+
+
+def test_slabs_tested_in_parallel_find_every_crossing(monkeypatch):
+    # a row of overlapping spheres, merely put together: their faces cross along every
+    # circle where two meet, and the slab cuts (by face count) fall among them
+    balls = [trimesh.creation.icosphere(4, 1.0).apply_translation((1.3 * k, 0.1 * k, 0))
+             for k in range(12)]
+    mesh = mesh_of(trimesh.util.concatenate(balls))
+    monkeypatch.setattr(checks.os, "sched_getaffinity", lambda _: {0, 1}, raising=False)
+    one = checks._crossing_among(mesh, np.arange(len(mesh.faces)))
+    monkeypatch.setattr(checks, "PARALLEL_FACES", 10)
+    split = checks._crossing(mesh, None)
+    assert len(one) > 1000 and np.array_equal(split, one)
