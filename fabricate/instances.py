@@ -204,11 +204,9 @@ def _classes(tree: _Tree, drawn: Segments, kept: Segments, sides: np.ndarray,
     cls = np.full(p, -1, dtype=np.int64)
     motion = np.broadcast_to(np.eye(3, 4), (p, 3, 4)).copy()
     reps: list[int] = []
-    by_lo = np.argsort(span[:, 0], kind="stable")
-    lo_sorted = span[by_lo, 0]
     ends = np.stack([kept.start, kept.end], axis=1)  # (m, 2, 3)
     attrs = np.column_stack([kept.radius.view(np.int64), sides, kept.depth, kept.color])
-    order = np.argsort(tree.key[1:], kind="stable") + 1
+    order = np.lexsort((tree.s0[1:], tree.key[1:])) + 1
     bounds = np.flatnonzero(np.diff(tree.key[order])) + 1
     for nodes in np.split(order, bounds):
         if len(nodes) < 2:
@@ -217,23 +215,27 @@ def _classes(tree: _Tree, drawn: Segments, kept: Segments, sides: np.ndarray,
         pick = np.unique(np.linspace(0, size - 1, min(size, FIT_SEGMENTS)).astype(np.int64))
         at = tree.s0[nodes][:, None] + pick[None, :]
         pts = np.concatenate([drawn.start[at], drawn.end[at]], axis=1)  # (g, 2q, 3)
-        inside = []
-        for node in nodes:
-            a, b = np.searchsorted(lo_sorted, [tree.s0[node], tree.s1[node]])
-            c = by_lo[a:b]
-            inside.append(c[span[c, 1] < tree.s1[node]])
+        # placements of one sub-structure never nest (they are the same number of
+        # rewrites deep): each capsule lies in at most one, found by where it starts
+        at = np.searchsorted(tree.s0[nodes], span[:, 0], side="right") - 1
+        inside = np.flatnonzero((at >= 0) & (span[:, 1] < tree.s1[nodes][np.maximum(at, 0)]))
+        inside = inside[np.lexsort((span[inside, 0], at[inside]))]
+        count = np.bincount(at[inside], minlength=len(nodes))
+        first = np.cumsum(count) - count
         left = np.arange(len(nodes))
         for _ in range(MAX_CLASSES):
             if len(left) < 2:
                 break
             r = left[0]
             rot, shift, err = _fit(pts[r], pts[left])
-            same = err <= EPS
-            ci = inside[r]
-            for j in np.flatnonzero(same):
-                cj = inside[left[j]]
-                same[j] = (len(cj) == len(ci) and np.array_equal(attrs[cj], attrs[ci])
-                           and _maps(rot[j], shift[j], ends[ci], ends[cj]))
+            same = (err <= EPS) & (count[left] == count[r])
+            m = int(count[r])
+            if m and same.any():
+                cand = np.flatnonzero(same)
+                mine = inside[first[r] + np.arange(m)]
+                theirs = inside[first[left[cand]][:, None] + np.arange(m)]  # (c, m)
+                same[cand] = (np.all(attrs[theirs] == attrs[mine], axis=(1, 2))
+                              & _maps(rot[cand], shift[cand], ends[mine], ends[theirs]))
             same[0] = True
             k = len(reps)
             reps.append(int(nodes[r]))
@@ -265,10 +267,11 @@ def _fit(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return rot, shift, err
 
 
-def _maps(rot: np.ndarray, shift: np.ndarray, a: np.ndarray, b: np.ndarray) -> bool:
-    """True when the motion takes each capsule axis of ``a`` (c, 2, 3) onto the one of
-    ``b`` in the same row, in either direction, to EPS."""
-    moved = a @ rot.T + shift
-    same = np.max(np.linalg.norm(moved - b, axis=2), axis=1)
-    turned = np.max(np.linalg.norm(moved - b[:, ::-1], axis=2), axis=1)
-    return bool(np.all(np.minimum(same, turned) <= EPS))
+def _maps(rot: np.ndarray, shift: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(c,) bool: motion i ((c, 3, 3) ``rot``, (c, 3) ``shift``) takes every capsule axis
+    of ``a`` (m, 2, 3) onto the one of ``b[i]`` ((c, m, 2, 3)) in the same row, in either
+    direction, to EPS."""
+    moved = np.einsum("cij,mej->cmei", rot, a) + shift[:, None, None, :]
+    same = np.max(np.linalg.norm(moved - b, axis=3), axis=2)
+    turned = np.max(np.linalg.norm(moved - b[:, :, ::-1], axis=3), axis=2)
+    return np.all(np.minimum(same, turned) <= EPS, axis=1)
