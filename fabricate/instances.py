@@ -13,12 +13,14 @@ rigid copies costs about the triangles of the result (flower n = 6: 25 s -> 1 s)
 What is built is still exactly the kept capsules of :mod:`reduce`: a
 placement is used as a copy only when every kept capsule inside it is, to
 1e-7 mm, the image under one rigid motion of the kept capsule in the same place
-of the first placement of that sub-structure (same radius, sides, depth and
-colour, from the same drawn segments). Merged trunks that run across placements,
-capsules absorbed in one place and not in another, tropism, ``$``: any of these
-make placements differ, and those are then built from their own capsules, as
-without this module. The copy's polygonal capsules are turned with it, so its
-facets differ from the ones built in place, within the same tolerance.
+of a representative placement of that sub-structure (same radius and sides).
+Merged trunks that run across placements, capsules absorbed in one place and
+not in another, tropism, ``$``: any of these make placements differ, and those
+are then built from their own capsules, as without this module. The copy's
+polygonal capsules are turned with it, so its facets differ from the ones built
+in place, within the same tolerance. Depth and colour may differ: once unioned,
+every placed capsule's triangles are given the ID of the kept capsule they stand
+for (:func:`union.unshare`), whose colour they then take.
 """
 
 from __future__ import annotations
@@ -205,7 +207,7 @@ def _classes(tree: _Tree, drawn: Segments, kept: Segments, sides: np.ndarray,
     motion = np.broadcast_to(np.eye(3, 4), (p, 3, 4)).copy()
     reps: list[int] = []
     ends = np.stack([kept.start, kept.end], axis=1)  # (m, 2, 3)
-    attrs = np.column_stack([kept.radius.view(np.int64), sides, kept.depth, kept.color])
+    attrs = np.column_stack([kept.radius.view(np.int64), sides])
     order = np.lexsort((tree.s0[1:], tree.key[1:])) + 1
     bounds = np.flatnonzero(np.diff(tree.key[order])) + 1
     for nodes in np.split(order, bounds):

@@ -182,10 +182,8 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         plan_r = reduce.reduce(base, tol.chord_error)
         reduced = plan_r.segments
         shared = None
-        # copies of a sub-structure are turned, which from_manifold would read as
-        # turns into other sections; regions rebuild the union from every capsule
-        if isinstance(spec.lsystem.axiom, str) and not multi_material and not (
-                spec.color_by == "section" and spec.copies > 1):
+        # colour regions are rebuilt from every capsule's solid (materials.regions)
+        if isinstance(spec.lsystem.axiom, str) and not multi_material:
             shared = instances.find(spec.lsystem.axiom, spec.lsystem.grammar, iterations, base,
                                     reduced, plan_r.sides, plan_r.span)
     if len(reduced) * spec.copies > MAX_CAPSULES:
@@ -448,10 +446,13 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
         id_to_source = {p.original_id(): int(i) for i, p in zip(built, parts)}
         for k, p in enumerate(plate_parts):
             id_to_source[p.original_id()] = len(seg) + k
+        canon = None
         if shared is None:
             exact = union.section(parts + plate_parts)
         else:
-            exact = union.shared(shared, dict(zip(built.tolist(), parts)), plate_parts)
+            exact, id_to_source, canon = union.unshare(
+                union.shared(shared, dict(zip(built.tolist(), parts)), plate_parts),
+                id_to_source, seg)
         section_mesh = None
         if copies > 1:
             # once, on the section: its rotated copies gained no slivers in the
@@ -494,6 +495,8 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
             continue
         if bad.boundary_edges or not len(involved):
             break
+        if canon is not None:  # a copy turns with the capsule it was built from
+            involved = np.unique(canon[involved])
         roll = roll.copy()
         roll[involved] = rng.uniform(0.0, 2.0 * np.pi, len(involved))
     assert last is not None

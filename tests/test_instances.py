@@ -12,6 +12,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from fabricate import instances, pipeline, profiles, reduce, solids, spec, turtle, union
+from fabricate.mesh import from_manifold
 from fabricate.profiles import Tolerances
 
 from conftest import paper_flower, write_spec
@@ -173,9 +174,76 @@ def test_failed_shared_attempts_re_roll_then_union_every_capsule(tmp_path, monke
     assert built.report["bodies"] == 1
 
 
-def test_section_colours_and_multi_material_union_every_capsule(tmp_path):
-    colored = _build(tmp_path, paper_flower(3, 60, 0.4, copies=6,
-                                            extra='[output]\ncolor_by = "section"\n'), "sec")
-    assert colored.report["shared"] is None and colored.report["colors"] == 6
-    depth = _build(tmp_path, paper_flower(3, 60, 0.4, copies=6), "depth")
-    assert depth.report["shared"] is not None
+def _off_surface(mesh, seg: "reduce.Segments", sides) -> np.ndarray:
+    """(f,) how far each triangle's centre lies off the round surface of its source capsule."""
+    c = mesh.triangles.mean(axis=1)
+    a, b = seg.start[mesh.source], seg.end[mesh.source]
+    d = b - a
+    t = np.clip(np.einsum("ij,ij->i", c - a, d) / np.maximum(np.einsum("ij,ij->i", d, d),
+                                                             1e-300), 0, 1)
+    axis = np.linalg.norm(c - (a + t[:, None] * d), axis=1)
+    return seg.radius[mesh.source] - axis  # 0 on the round capsule, > 0 inside it
+
+
+def test_every_triangle_names_the_capsule_it_lies_on():
+    # colours, sections and re-rolls read a triangle's capsule from its ID: after
+    # unshare a copy's triangles name the kept capsule they stand for, not the built one
+    r, shared = _section(paper_flower(4, 75, 0.4))
+    caps = solids.capsules(r.segments.select(shared.build), TOL.chord_error,
+                           np.zeros(len(shared.build)), r.sides[shared.build])
+    ids = {p.original_id(): int(i) for i, p in zip(shared.build, caps)}
+    placed = union.shared(shared, dict(zip(shared.build.tolist(), caps)))
+    solid, new_ids, canon = union.unshare(placed, ids, r.segments)
+    mesh = from_manifold(solid, new_ids)
+    assert np.all(mesh.source >= 0)
+    off = _off_surface(mesh, r.segments, r.sides)
+    # within the facets' depth, but for faces manifold3d merged across the exactly
+    # coplanar facets of two copies, which reach past the end of the one they name
+    # (seen: 0.055 mm); a face naming the wrong capsule lies millimetres off
+    assert np.all(off >= -1e-4) and np.all(off <= 2 * TOL.chord_error)
+    assert np.mean(off <= solids.facet_depth(r.segments.radius, r.sides)[mesh.source]) > 0.999
+    assert len(np.unique(mesh.source)) > 0.9 * len(r.segments)  # not just the built ones
+    assert set(canon.tolist()) <= set(shared.build.tolist())
+    assert np.array_equal(canon[shared.build], shared.build)
+    before = from_manifold(placed, ids)  # the copies still name the built capsules
+    assert np.min(_off_surface(before, r.segments, r.sides)) < -1.0
+    assert abs(solid.volume() - placed.volume()) < 1e-9 * placed.volume()
+
+
+def test_copies_at_other_depths_keep_their_colours(tmp_path, monkeypatch):
+    text = paper_flower(4, 60, 0.4, copies=6)
+    built = _build(tmp_path, text, "shared")
+    monkeypatch.setattr(instances, "find", lambda *a, **k: None)
+    flat = _build(tmp_path, text, "flat")
+    assert built.report["shared"]["copies"] > 0
+    assert built.report["colors"] == flat.report["colors"] == 5  # depths 0..4
+
+
+def test_section_colours_come_from_the_rotation_not_the_copies(tmp_path, monkeypatch):
+    # copies inside a section are turned too; the section of a triangle must still be
+    # the rotation of its section only, as when every capsule is built
+    text = paper_flower(3, 60, 0.4, copies=6, extra='[output]\ncolor_by = "section"\n')
+    shared = _build(tmp_path, text, "shared")
+    monkeypatch.setattr(instances, "find", lambda *a, **k: None)
+    flat = _build(tmp_path, text, "flat")
+    assert shared.report["shared"]["copies"] > 0 and shared.report["colors"] == 6
+
+    def per_section(b):
+        tm = trimesh.Trimesh(b.mesh.vertices, b.mesh.faces, process=False)
+        c = tm.triangles_center - tm.bounds.mean(axis=0)  # the axis: the box's centre
+        z = (c[:, 0] + 1j * c[:, 1]) * tm.area_faces
+        return np.array([[np.sum(tm.area_faces[b.mesh.section == k]),
+                          np.angle(np.sum(z[b.mesh.section == k]), deg=True)]
+                         for k in range(6)])
+
+    a, f = per_section(shared), per_section(flat)
+    assert np.allclose(a[:, 0], f[:, 0], rtol=0.01)  # each section's area
+    assert np.all(np.abs((a[:, 1] - f[:, 1] + 180) % 360 - 180) < 1.0)  # and direction
+    assert np.allclose(np.diff(np.sort(a[:, 1] % 360)), 60.0, atol=1.0)
+
+
+def test_multi_material_unions_every_capsule(tmp_path):
+    s = spec.load(write_spec(tmp_path, paper_flower(2, 60, 0.4, copies=6), "mm.toml"))
+    built = pipeline.build(s, profiles.load("prusa-mk4"), tmp_path / "mm", preview_png=False,
+                           multi_material=True)
+    assert built.report["shared"] is None
