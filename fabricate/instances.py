@@ -4,11 +4,11 @@ After n rewrites of a D0L system every module X of the string from k steps
 before has become the same substring, X rewritten k times; the turtle draws it
 wherever X stood, moved and turned with the turtle. The seed flower at n = 6 is
 five moved copies of one drawing of F rewritten five times, each of those five
-of F rewritten four times, and so on: one section of 7,813 kept capsules holds
-only a dozen different sub-structures. A batched union of all capsules redoes
-each of them everywhere it appears (manifold3d's union costs about the
-triangles times the depth of its merge tree); unioning each once and placing
-rigid copies costs about the triangles of the result (flower n = 6: 25 s -> 1 s).
+of F rewritten four times, and so on: one section of 7,813 kept capsules is
+built from ten. A batched union of all capsules redoes each sub-structure
+everywhere it appears (manifold3d's union costs about the triangles times the
+depth of its merge tree); unioning each once and placing rigid copies costs
+about the triangles of the result (flower n = 6: 25 s -> 2.3 s).
 
 What is built is still exactly the kept capsules of :mod:`reduce`: a
 placement is used as a copy only when every kept capsule inside it is, to

@@ -3,7 +3,9 @@
 With radial symmetry only the first section is unioned; its N rotated copies
 are then unioned in a second batched call. That is exactly symmetric (a
 polygonal capsule is not rotation-invariant, so separately built sections
-would differ) and costs one section's union plus the seams.
+would differ) and costs one section's union plus the seams. Within a section,
+sub-structures the derivation repeats (instances.py) are unioned once each and
+placed as rigid copies (:func:`shared`, then :func:`unshare`).
 """
 
 from __future__ import annotations
@@ -76,8 +78,7 @@ def unshare(solid: m3d.Manifold, id_to_source: Mapping[int, int], seg: Segments
     motion = np.asarray(mm.run_transform, dtype=np.float64).reshape(-1, 4, 3)
     src = np.array([id_to_source.get(int(i), -1) for i in ids], dtype=np.int64)
     cap = (src >= 0) & (src < len(seg))
-    # matched by both end points: capsules may share a midpoint (a trunk and a
-    # branch crossing it at its middle)
+    # matched by both end points, as two capsules can share a midpoint
     ends = np.hstack([seg.start, seg.end])
     rot, shift = motion[cap, :3], motion[cap, 3]
     a = np.einsum("ri,rij->rj", seg.start[src[cap]], rot) + shift
