@@ -105,23 +105,18 @@ def test_tropism_bends_placements_apart_and_the_plan_still_covers():
 @pytest.mark.parametrize("rules", [
     '["F(x) -> F(x/3)[+F(x/3)]F(x/3)"]',          # parametric: not D0L
     '["F -> F[+F]F : 0.5", "F -> F[-F]F : 0.5"]',   # stochastic
-    '["F -> F[+F]F%"]',                              # a cut
+    '["F -> F[+F%F]F"]',                             # a cut
 ])
 def test_only_plain_systems_without_cuts_are_shared(rules):
     axiom = "F(75)" if "x" in rules else "F"
-    text = (f'[lsystem]\naxiom = "{axiom}"\niterations = 3\nangle = 30\nrules = {rules}\n'
-            "[turtle]\nstep = 75\nstep_scale = 0.3333333333333333\nradius = 0.4\n")
-    try:
-        s = spec.loads(text)
-    except Exception as exc:  # a grammar our spec refuses is not a case for this test
-        pytest.skip(f"spec refused: {exc}")
+    s = spec.loads(f'[lsystem]\naxiom = "{axiom}"\niterations = 3\nangle = 30\nrules = {rules}\n'
+                   "[turtle]\nstep = 75\nstep_scale = 0.3333333333333333\nradius = 0.4\n")
     mods, n = pipeline.derive(s)
     drawn, _ = turtle.interpret(mods, s.turtle, s.lsystem.angle, n)
     r = reduce.reduce(drawn, TOL.chord_error)
-    if not isinstance(s.lsystem.axiom, str):
-        return  # the pipeline only asks for plain string axioms
-    assert instances.find(s.lsystem.axiom, s.lsystem.grammar, n, drawn, r.segments, r.sides,
-                          r.span) is None
+    assert len(r.segments) > 3
+    # the grammar alone decides (the pipeline passes string axioms only)
+    assert instances.find("F", s.lsystem.grammar, n, drawn, r.segments, r.sides, r.span) is None
 
 
 def test_shared_union_is_the_flat_union_within_the_tolerance():
@@ -174,7 +169,7 @@ def test_failed_shared_attempts_re_roll_then_union_every_capsule(tmp_path, monke
     assert built.report["bodies"] == 1
 
 
-def _off_surface(mesh, seg: "reduce.Segments", sides) -> np.ndarray:
+def _off_surface(mesh, seg) -> np.ndarray:
     """(f,) how far each triangle's centre lies off the round surface of its source capsule."""
     c = mesh.triangles.mean(axis=1)
     a, b = seg.start[mesh.source], seg.end[mesh.source]
@@ -196,7 +191,7 @@ def test_every_triangle_names_the_capsule_it_lies_on():
     solid, new_ids, canon = union.unshare(placed, ids, r.segments)
     mesh = from_manifold(solid, new_ids)
     assert np.all(mesh.source >= 0)
-    off = _off_surface(mesh, r.segments, r.sides)
+    off = _off_surface(mesh, r.segments)
     # within the facets' depth, but for faces manifold3d merged across the exactly
     # coplanar facets of two copies, which reach past the end of the one they name
     # (seen: 0.055 mm); a face naming the wrong capsule lies millimetres off
@@ -206,7 +201,7 @@ def test_every_triangle_names_the_capsule_it_lies_on():
     assert set(canon.tolist()) <= set(shared.build.tolist())
     assert np.array_equal(canon[shared.build], shared.build)
     before = from_manifold(placed, ids)  # the copies still name the built capsules
-    assert np.min(_off_surface(before, r.segments, r.sides)) < -1.0
+    assert np.min(_off_surface(before, r.segments)) < -1.0
     assert abs(solid.volume() - placed.volume()) < 1e-9 * placed.volume()
 
 
