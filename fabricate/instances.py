@@ -32,8 +32,8 @@ import numpy as np
 from .lsystem import Grammar
 from .segments import Segments
 
-# Placements (the derivation tree's nodes) beyond this are not searched: the walk is
-# Python, about a microsecond a module.
+# Derivations with this many placements (the tree's nodes) or more are not walked:
+# the walk is Python, about 0.7 µs a placement; the count is known from the grammar.
 MAX_NODES = 400_000
 # Two placements are copies when their capsules' end points agree to this (mm).
 EPS = 1e-7
@@ -158,9 +158,14 @@ def _tree(axiom: str, succ: dict[str, str], n: int) -> _Tree | None:
             drawn[(sym, k)] = got
         return got
 
+    nodes: dict[tuple[str, int], int] = {}  # placements recorded at and under (sym, k)
     for k in range(n + 1):  # bottom up: no deep recursion
         for sym in set(succ) | set(axiom):
             count(sym, k)
+            nodes[(sym, k)] = (1 + sum(nodes.get((c, k - 1), 0) for c in succ[sym])
+                               if count(sym, k) >= 2 and k >= 1 and sym in succ else 0)
+    if sum(nodes.get((c, n), 0) for c in axiom) >= MAX_NODES:
+        return None  # known before walking them
     keys: dict[tuple[str, int], int] = {}
     key, s0, s1, parent = [-1], [0], [sum(count(c, n) for c in axiom)], [-1]
     todo = [(0, axiom, n)]
@@ -170,8 +175,6 @@ def _tree(axiom: str, succ: dict[str, str], n: int) -> _Tree | None:
         for c in body:
             d = count(c, k)
             if d >= 2 and k >= 1 and c in succ:
-                if len(key) >= MAX_NODES:
-                    return None
                 key.append(keys.setdefault((c, k), len(keys)))
                 s0.append(off)
                 s1.append(off + d)

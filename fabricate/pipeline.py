@@ -476,7 +476,9 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
             for one in ([simple] if simple is not None else []) + [exact]:
                 solid, info, mesh, v = _whole(one, copies, plan, tol, id_to_source, keep_solid)
                 if v.ok:
-                    info["parts"] = parts + plate_parts  # every capsule, as shared is None
+                    # for materials.regions, which runs (multi-material) only unshared,
+                    # where these are every capsule
+                    info["parts"] = parts + plate_parts
                     info["shared"] = None if shared is None else {
                         "solids": len(shared.groups), "copies": shared.copies,
                         "capsules_built": len(shared.build)}

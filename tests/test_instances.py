@@ -242,3 +242,12 @@ def test_multi_material_unions_every_capsule(tmp_path):
     built = pipeline.build(s, profiles.load("prusa-mk4"), tmp_path / "mm", preview_png=False,
                            multi_material=True)
     assert built.report["shared"] is None
+
+
+@pytest.mark.parametrize("limit, found", [(156, False), (157, True)])
+def test_derivations_with_too_many_placements_are_not_walked(monkeypatch, limit, found):
+    # the flower at n = 4 has 1 + 5 + 25 + 125 = 156 placements that draw two segments
+    # or more; the count is known from the grammar before any is walked
+    monkeypatch.setattr(instances, "MAX_NODES", limit)
+    r, shared = _section(paper_flower(4, 75, 0.4))
+    assert (shared is not None) == found
