@@ -37,8 +37,10 @@ from .segments import Segments
 MAX_NODES = 400_000
 # Two placements are copies when their capsules' end points agree to this (mm).
 EPS = 1e-7
-# Different kept contents tried per sub-structure before the rest are built in place.
-MAX_CLASSES = 4
+# Different kept contents tried per sub-structure before the rest are built in place
+# (ABOP 1.24c, whose trunks merge across placements: 4 -> 1,575 of 2,642 capsules
+# built, 9.2-9.5 s; 16 -> 797, 7.7-7.8 s; the flower needs 2).
+MAX_CLASSES = 16
 # Drawn segments of a placement used to fit its rigid motion (the fit is checked on
 # every kept capsule afterwards).
 FIT_SEGMENTS = 32
