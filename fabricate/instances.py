@@ -160,12 +160,14 @@ def _tree(axiom: str, succ: dict[str, str], n: int) -> _Tree | None:
             drawn[(sym, k)] = got
         return got
 
-    nodes: dict[tuple[str, int], int] = {}  # placements recorded at and under (sym, k)
+    def placement(sym: str, k: int) -> bool:
+        return k >= 1 and sym in succ and count(sym, k) >= 2
+
+    nodes: dict[tuple[str, int], int] = {}  # placements at and under (sym, k)
     for k in range(n + 1):  # bottom up: no deep recursion
         for sym in set(succ) | set(axiom):
-            count(sym, k)
             nodes[(sym, k)] = (1 + sum(nodes.get((c, k - 1), 0) for c in succ[sym])
-                               if count(sym, k) >= 2 and k >= 1 and sym in succ else 0)
+                               if placement(sym, k) else 0)
     if sum(nodes.get((c, n), 0) for c in axiom) >= MAX_NODES:
         return None  # known before walking them
     keys: dict[tuple[str, int], int] = {}
@@ -176,7 +178,7 @@ def _tree(axiom: str, succ: dict[str, str], n: int) -> _Tree | None:
         off = s0[node]
         for c in body:
             d = count(c, k)
-            if d >= 2 and k >= 1 and c in succ:
+            if placement(c, k):
                 key.append(keys.setdefault((c, k), len(keys)))
                 s0.append(off)
                 s1.append(off + d)

@@ -441,8 +441,7 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
     last: checks.Verification | None = None
     for attempt in range(1, MAX_ATTEMPTS + 1):
         built = np.arange(len(seg)) if shared is None else shared.build
-        parts = solids.capsules(seg if shared is None else seg.select(built), tol.chord_error,
-                                roll[built], sides[built])
+        parts = solids.capsules(seg.select(built), tol.chord_error, roll[built], sides[built])
         id_to_source = {p.original_id(): int(i) for i, p in zip(built, parts)}
         for k, p in enumerate(plate_parts):
             id_to_source[p.original_id()] = len(seg) + k
@@ -491,11 +490,11 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
         # and pinched edges: turn the capsules involved to other angles and union again.
         involved = np.unique(bad_mesh.source[list(bad.bad_faces)])
         involved = involved[(involved >= 0) & (involved < len(seg))]
-        if shared is not None and (attempt >= SHARED_ATTEMPTS or bad.boundary_edges
-                                   or not len(involved)):
+        stuck = bad.boundary_edges or not len(involved)  # a re-roll would not help
+        if shared is not None and (stuck or attempt >= SHARED_ATTEMPTS):
             shared = None
             continue
-        if bad.boundary_edges or not len(involved):
+        if stuck:
             break
         if canon is not None:  # a copy turns with the capsule it was built from
             involved = np.unique(canon[involved])

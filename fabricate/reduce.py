@@ -90,10 +90,9 @@ def _merge(seg: Segments) -> tuple[Segments, np.ndarray]:
     last_pos = np.lexsort((np.arange(m), -hi_t[idx], run))
     lasts = idx[last_pos[np.concatenate([[True], run[last_pos][1:] != run[last_pos][:-1]])]] \
         if m else idx
-    depth = np.minimum.reduceat(seg.depth[idx], np.flatnonzero(new_run)) if m else \
-        np.zeros(0, np.int64)
-    points = np.flatnonzero(~ok)
     starts = np.flatnonzero(new_run)
+    depth = np.minimum.reduceat(seg.depth[idx], starts) if m else np.zeros(0, np.int64)
+    points = np.flatnonzero(~ok)
     span = np.vstack([np.column_stack([np.minimum.reduceat(idx, starts),
                                        np.maximum.reduceat(idx, starts)]) if m else
                       np.zeros((0, 2), np.int64), np.column_stack([points, points])])

@@ -33,10 +33,15 @@ def solidify(parts: Sequence[m3d.Manifold], copies: int = 1) -> m3d.Manifold:
 
 def section(parts: Sequence[m3d.Manifold]) -> m3d.Manifold:
     """One batched union of the parts of one section (see :func:`solidify`)."""
-    for i, p in enumerate(parts):
+    _check(enumerate(parts))
+    return m3d.Manifold.batch_boolean(list(parts), m3d.OpType.Add)
+
+
+def _check(parts) -> None:
+    """Raise GeometryError for the first (index, part) whose manifold3d status is bad."""
+    for i, p in parts:
         if p.status() != m3d.Error.NoError:
             raise GeometryError(f"capsule {i} is invalid: manifold3d status {p.status().name}")
-    return m3d.Manifold.batch_boolean(list(parts), m3d.OpType.Add)
 
 
 def shared(plan: Shared, parts: Mapping[int, m3d.Manifold],
@@ -44,9 +49,7 @@ def shared(plan: Shared, parts: Mapping[int, m3d.Manifold],
     """One section from ``plan`` (:func:`instances.find`): each shared solid unioned
     once, then placed as rigid copies; ``parts`` maps kept capsules to their solids
     (every one in ``plan.build``), ``extra`` joins the section's own union."""
-    for i, p in parts.items():
-        if p.status() != m3d.Error.NoError:
-            raise GeometryError(f"capsule {i} is invalid: manifold3d status {p.status().name}")
+    _check(parts.items())
     done: list[m3d.Manifold] = []
 
     def solid(item: Item) -> m3d.Manifold:

@@ -215,3 +215,11 @@ def test_the_split_with_fewer_overlapping_capsules_wins_when_they_cost_more(tmp_
     coarse = reduce.reduce(seg, 0.1)  # what the fewest triangles would have chosen
     assert len(coarse.segments) == 7813
     assert solids.triangle_count(coarse.sides).sum() < solids.triangle_count(r.sides).sum()
+
+
+def test_span_names_the_first_and_last_drawn_segment_of_each_kept_capsule():
+    # F [+F] F F as drawn: the trunk's three pieces (0, 2, 3) merge around the branch (1)
+    s = seg_of([[0, 0, 0], [1, 0, 0], [1, 0, 0], [2, 0, 0]],
+               [[1, 0, 0], [1, 5, 0], [2, 0, 0], [3, 0, 0]])
+    r = reduce.reduce(s, 0.02, exact=True)
+    assert [tuple(x) for x in r.span.tolist()] == [(0, 3), (1, 1)]
