@@ -143,8 +143,9 @@ def topology(mesh: Mesh) -> Topology:
 
     f = mesh.faces
     nv, nc = len(mesh.vertices), 3 * len(f)
-    # int32 indices and in-place keys: this runs on the largest mesh of a build, where
-    # its arrays were the build's peak memory (flower n = 7: 335 MB over the mesh)
+    # int32 indices, in-place keys, and every array freed once used: this runs on the
+    # largest mesh of a build, where its arrays were the build's peak memory (flower
+    # n = 7: +450 MB over the mesh)
     small = np.int32 if max(nv, nc + 1) < 2 ** 31 else np.int64
     tail = f.reshape(-1).astype(small)
     head = f[:, [1, 2, 0]].reshape(-1).astype(small)
@@ -156,9 +157,13 @@ def topology(mesh: Mesh) -> Topology:
     del undirected
     first = np.flatnonzero(np.r_[True, u[1:] != u[:-1]])
     del u
+    edges = len(first)
     per_edge = np.diff(np.r_[first, nc])
+    del first
     boundary, non_manifold = int(np.sum(per_edge == 1)), int(np.sum(per_edge > 2))
     bad = [order[np.repeat((per_edge == 1) | (per_edge > 2), per_edge)] // 3]
+    del per_edge
+    twin = None
     if boundary == 0 and non_manifold == 0:
         a, b = order[0::2], order[1::2]  # the two corners along each edge
         twin = np.empty(nc, dtype=small)
@@ -166,18 +171,25 @@ def topology(mesh: Mesh) -> Topology:
         same = tail[a] == tail[b]
         flipped = int(np.count_nonzero(same))
         bad.append(np.concatenate([a[same], b[same]]) // 3)
+        del a, b, same
     else:
         directed = np.sort(tail.astype(np.int64) * nv + head)
         flipped = int(np.count_nonzero(directed[1:] == directed[:-1]))
-        twin = None
+        del directed
+    del order, head
     used = np.bincount(tail, minlength=nv) > 0
-    _, part = connected_components(
-        coo_matrix((np.ones(nc, dtype=np.int8), (tail, head)), shape=(nv, nv)), directed=False)
-    bodies = int(np.count_nonzero(np.bincount(part[used])))
-    pinched, genus = 0, -1
+    pinched, genus, bodies = 0, -1, None
     if twin is not None and flipped == 0:
+        # faces across an edge are one body; faces at one vertex are joined through
+        # its fan unless the vertex is a pinch. The twin graph is symmetric, so its
+        # strong components are its components, found without a transpose.
+        bodies = connected_components(
+            csr_matrix((np.ones(nc, dtype=np.int8), twin // 3,
+                        np.arange(0, nc + 1, 3, dtype=small)), shape=(len(f), len(f))),
+            directed=True, connection="strong")[0]
         corner = np.arange(nc, dtype=small)
         into = corner - corner % 3 + (corner + 2) % 3  # the corner before c
+        del corner
         # one successor per corner: the cycles are the strongly connected components,
         # which scipy finds without the transpose an undirected graph needs
         successor = twin[into]
@@ -185,16 +197,25 @@ def topology(mesh: Mesh) -> Topology:
         n_fans, fan = connected_components(
             csr_matrix((np.ones(nc, dtype=np.int8), successor, np.arange(nc + 1, dtype=small)),
                        shape=(nc, nc)), directed=True, connection="strong")
+        del successor
         fan_vertex = np.zeros(n_fans, dtype=np.int64)
         fan_vertex[fan] = tail
+        del fan
         fans = np.bincount(fan_vertex, minlength=nv)
         pinch = np.flatnonzero(fans > 1)
         pinched = len(pinch)
         if pinched:
             bad.append(np.flatnonzero(np.isin(f, pinch).any(axis=1)))
+            bodies = None  # bodies touching at a pinch are one
         else:
             # Euler's formula for closed orientable surfaces: V - E + F = 2 (C - g)
-            genus = bodies - (int(np.count_nonzero(used)) - len(first) + len(f)) // 2
+            genus = bodies - (int(np.count_nonzero(used)) - edges + len(f)) // 2
+    if bodies is None:
+        head = f[:, [1, 2, 0]].reshape(-1).astype(small)
+        _, part = connected_components(
+            coo_matrix((np.ones(nc, dtype=np.int8), (tail, head)), shape=(nv, nv)),
+            directed=False)
+        bodies = int(np.count_nonzero(np.bincount(part[used])))
     return Topology(boundary, non_manifold, flipped, pinched, bodies, genus,
                     np.unique(np.concatenate(bad)))
 
@@ -281,8 +302,18 @@ def enclosed_volume(mesh: Mesh) -> float:
     it; those also compute inertia, centroid and areas, 2 s of the 6 s check on a
     900k-triangle union, and only the volume is used.
     """
-    return float(np.einsum("ij,ij->", mesh.corner(0),
-                           np.cross(mesh.corner(1), mesh.corner(2))) / 6.0)
+    # a chunk of faces at a time: the three corner arrays of all of them were this
+    # check's peak (flower n = 7: +160 MB at 2.3M faces)
+    total = 0.0
+    for lo in range(0, len(mesh.faces), VOLUME_CHUNK):
+        tri = np.take(mesh.vertices, mesh.faces[lo:lo + VOLUME_CHUNK], axis=0)
+        a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+        total += float(np.einsum("ij,ij->", a, np.cross(b, c)))
+    return total / 6.0
+
+
+# Faces per chunk of enclosed_volume's sum.
+VOLUME_CHUNK = 1 << 16
 
 
 def verify(mesh: Mesh) -> Verification:

@@ -17,7 +17,7 @@ from pathlib import Path
 import lib3mf
 import numpy as np
 
-from .mesh import Mesh
+from .mesh import Mesh, areas_normals
 
 
 def remove_stale_parts(folder: Path, name: str) -> None:
@@ -47,16 +47,27 @@ def atomic_write(path: Path, data: bytes) -> None:
         raise
 
 
-def stl_bytes(mesh: Mesh, header: str = "fabricate") -> bytes:
+def stl_bytes(mesh: Mesh, header: str = "fabricate") -> bytearray:
     """Binary STL of ``mesh`` in millimetres (float32 positions, unit facet normals)."""
+    f = len(mesh.faces)
+    data = bytearray(84 + 50 * f)
+    data[:80] = header.encode("ascii", "replace")[:80].ljust(80, b" ")
+    data[80:84] = np.uint32(f).tobytes()
+    # the records are filled in place, a chunk of faces at a time: the whole file
+    # is then the only large thing this makes
+    rec = np.frombuffer(data, dtype=_STL_RECORD, offset=84)
     # the float32 positions are the mesh's own (Mesh.vertices are float32 values)
-    tri = np.take(mesh.vertices.astype(np.float32), mesh.faces, axis=0)
-    _, n = mesh.areas_normals()
-    rec = np.zeros(len(tri), dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
-    rec["n"] = n
-    rec["v"] = tri
-    head = header.encode("ascii", "replace")[:80].ljust(80, b" ")
-    return head + np.uint32(len(tri)).tobytes() + rec.tobytes()
+    verts = mesh.vertices.astype(np.float32)
+    for lo in range(0, f, CHUNK):
+        part = mesh.faces[lo:lo + CHUNK]
+        rec["n"][lo:lo + len(part)] = areas_normals(np.take(mesh.vertices, part, axis=0))[1]
+        rec["v"][lo:lo + len(part)] = np.take(verts, part, axis=0)
+    return data
+
+
+_STL_RECORD = np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
+# Faces per chunk of the STL's records.
+CHUNK = 1 << 16
 
 
 def threemf_bytes(mesh: Mesh, title: str, metadata: dict[str, str],

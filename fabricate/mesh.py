@@ -128,12 +128,19 @@ def from_pieces(core: m3d.Manifold, outers: Iterable[m3d.Manifold], copies: int,
         section.append(sec[keep])
         seam.append(np.unique(f[~keep]) + offset)
         offset += len(v)
+    # each list freed once joined: at 2M faces they are 100 MB, and this is the
+    # build's peak
     v = np.vstack(verts)
+    del verts
     snapped, first = _merge_equal(
         _snap(v + np.asarray(place(v.min(axis=0), v.max(axis=0)), dtype=np.float64)))
-    f, src, sec = _split_t_junctions(first[np.vstack(faces)], np.concatenate(source),
-                                     np.concatenate(section), snapped,
-                                     np.unique(first[np.concatenate(seam)]))
+    del v
+    f = np.vstack(faces)
+    del faces
+    f = first[f]
+    src, sec = np.concatenate(source), np.concatenate(section)
+    del source, section
+    f, src, sec = _split_t_junctions(f, src, sec, snapped, np.unique(first[np.concatenate(seam)]))
     return _compacted(snapped, f, src, sec)
 
 
@@ -155,7 +162,10 @@ def _split_t_junctions(faces: np.ndarray, source: np.ndarray, section: np.ndarra
     nv = len(verts)
     on_seam = np.zeros(nv, dtype=bool)
     on_seam[seam] = True
-    tail, head = faces.reshape(-1), faces[:, [1, 2, 0]].reshape(-1)
+    # only faces with two seam vertices can have an edge on the seam
+    rows = np.flatnonzero(np.count_nonzero(on_seam[faces], axis=1) >= 2)
+    near = faces[rows]
+    tail, head = near.reshape(-1), near[:, [1, 2, 0]].reshape(-1)
     cand = np.flatnonzero(on_seam[tail] & on_seam[head])
     open_ = cand[~np.isin(tail[cand] * nv + head[cand], head[cand] * nv + tail[cand])]
     if not len(open_):
@@ -164,15 +174,15 @@ def _split_t_junctions(faces: np.ndarray, source: np.ndarray, section: np.ndarra
     p = verts[loose].astype(np.float64)
     split: dict[int, list[int]] = {}
     for c in open_.tolist():
-        a, b = int(tail[c]), int(head[c])
+        a, b, face = int(tail[c]), int(head[c]), int(rows[c // 3])
         pa, d = verts[a].astype(np.float64), (verts[b] - verts[a]).astype(np.float64)
         t = (p - pa) @ d / float(d @ d)
         off = np.linalg.norm(p - (pa + t[:, None] * d), axis=1)
         on = (t > 0) & (t < 1) & (off <= T_JUNCTION_REACH) & (loose != a) & (loose != b)
-        if on.any() and c // 3 not in split:
-            o = int(faces[c // 3, (c % 3 + 2) % 3])
+        if on.any() and face not in split:
+            o = int(near[c // 3, (c % 3 + 2) % 3])
             chain = [a] + loose[on][np.argsort(t[on])].tolist() + [b]
-            split[c // 3] = [x for i in range(len(chain) - 1) for x in (chain[i], chain[i + 1], o)]
+            split[face] = [x for i in range(len(chain) - 1) for x in (chain[i], chain[i + 1], o)]
     if not split:
         return faces, source, section
     old = np.fromiter(split, dtype=np.int64)
@@ -186,7 +196,10 @@ def _split_t_junctions(faces: np.ndarray, source: np.ndarray, section: np.ndarra
 
 def _snap(v: np.ndarray) -> np.ndarray:
     """(v, 3) float64 -> float32 positions on the grid."""
-    return (np.round(v / GRID) * GRID).astype(np.float32)
+    s = v / GRID
+    np.round(s, out=s)
+    s *= GRID
+    return s.astype(np.float32)
 
 
 def _arrays(mm, id_to_source: dict[int, int] | None, copies: int, frame: np.ndarray | None
@@ -247,8 +260,10 @@ def _compacted(verts: np.ndarray, faces: np.ndarray, source: np.ndarray,
                section: np.ndarray) -> Mesh:
     """The Mesh of welded ``faces`` without the ones that collapsed or the unused vertices."""
     keep = _proper(faces)
-    used, faces = compact(faces[keep], len(verts))
-    return Mesh(verts[used].astype(np.float64), faces, source[keep], section[keep])
+    if not keep.all():
+        faces, source, section = faces[keep], source[keep], section[keep]
+    used, faces = compact(faces, len(verts))
+    return Mesh(verts[used].astype(np.float64), faces, source, section)
 
 
 def _first_equal(verts: np.ndarray) -> np.ndarray:
@@ -278,7 +293,7 @@ def compact(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]
     renumbered to them."""
     used = np.bincount(faces.reshape(-1), minlength=n_vertices) > 0
     number = np.cumsum(used) - 1
-    return np.flatnonzero(used), number[faces].astype(np.int64)
+    return np.flatnonzero(used), number[faces].astype(np.int64, copy=False)
 
 
 def collapse_near(mesh: Mesh, faces: np.ndarray, radius: float) -> tuple[Mesh, np.ndarray]:

@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from . import (__version__, analysis, checks, colors, export, finish, instances, lsystem,
-               materials, preview, reduce, report, solids, turtle, union)
+from . import (__version__, analysis, checks, colors, export, finish, heap, instances,
+               lsystem, materials, preview, reduce, report, solids, turtle, union)
 from .errors import FabricateError, GeometryError, SpecError
 from .mesh import Mesh, collapse_near, collapse_slivers, from_manifold, from_pieces
 from .profiles import Profile, Tolerances
@@ -69,6 +69,7 @@ class _Stages:
             self.progress(name, "start", 0.0)
         t0 = time.perf_counter()
         yield
+        heap.release()  # what the stage freed, before the next one allocates
         dt = time.perf_counter() - t0
         self.seconds[name] = self.seconds.get(name, 0.0) + dt
         if self.progress:
@@ -445,7 +446,13 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
                 union.shared(shared, dict(zip(built.tolist(), parts)), plate_parts),
                 id_to_source, seg)
         bad_mesh, bad = None, None
+        cut = None
         if copies > 1:
+            # a flat base is cut here, before the checks: the section checked is the
+            # one placed, and one sliver collapse serves the union and the cut
+            cut = _section_trim(exact, copies, plan)
+            if cut is not None:
+                exact = exact.trim_by_plane((0.0, 0.0, 1.0), cut)
             # once, on the section: its rotated copies gained no slivers in the
             # whole (measured on the flower n = 6: 30 crossing faces either way)
             exact = collapse_slivers(exact)
@@ -453,11 +460,12 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
             # the same way (its unrotated copy is this very mesh). One that does not
             # is re-rolled here, at a fraction of the cost of the whole.
             sm, sv, _ = _mend(from_manifold(exact, id_to_source, collapse=False), tol)
+            heap.release()
             if not sv.clean:
                 bad_mesh, bad = sm, sv
         if bad is None:
-            solid, info, mesh, v = _whole(exact, copies, plan, tol, id_to_source, keep_solid,
-                                          rho)
+            solid, info, mesh, v = _whole(exact, copies, plan, tol, id_to_source, cut,
+                                          keep_solid, rho)
             if v.ok:
                 # for materials.regions, which runs (multi-material) only unshared,
                 # where these are every capsule
@@ -488,18 +496,16 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
 
 
 def _whole(one, copies: int, plan: _Plan, tol: Tolerances, id_to_source: dict[int, int],
-           keep_solid: bool = True, core_radius: float = 0.0):
+           cut: float | None = None, keep_solid: bool = True, core_radius: float = 0.0):
     """Rotate ``one`` section into place, finish, and verify the mesh as written,
-    mending what rounding left in place. Returns (manifold, info, mesh, verification);
+    mending what rounding left in place. ``cut``: the height the section was cut
+    flat at (:func:`_section_trim`), or None. Returns (manifold, info, mesh, verification);
     without ``keep_solid`` the manifold (and ``info["exact_solid"]``) is None, freed
     before the checks (manifold3d holds about 450 bytes per triangle).
     With ``core_radius`` (union.core_radius; 0 where the finish needs the whole solid)
     only the copies' core is unioned and the rest placed (:func:`_placed`), where the
     base is known without the whole.
     """
-    cut = _section_trim(one, copies, plan)
-    if cut is not None:
-        one = collapse_slivers(one.trim_by_plane((0.0, 0.0, 1.0), cut))
     if core_radius > 0 and (cut is not None or plan.base == "none"):
         placed = _placed(one, copies, core_radius, cut, tol, id_to_source)
         if placed is not None:
@@ -508,6 +514,7 @@ def _whole(one, copies: int, plan: _Plan, tol: Tolerances, id_to_source: dict[in
     mesh = from_manifold(solid, id_to_source, copies, info["rotation"], collapse=copies == 1)
     if not keep_solid:
         solid = info["exact_solid"] = None
+    heap.release()
     mesh, v, info["mended_faces"] = _mend(mesh, tol)
     return solid, info, mesh, v
 
@@ -526,6 +533,8 @@ def _placed(one, copies: int, radius: float, cut: float | None, tol: Tolerances,
         return moves[-1][1]
 
     mesh = from_pieces(core, union.turned(outer, copies), copies, cut_id, id_to_source, place)
+    del core, outer  # manifold3d holds about 450 bytes a triangle while they live
+    heap.release()
     info: dict[str, Any] = {
         "base": "flat" if cut is not None else "none", "orientation": (0, 0), "dropped": 0,
         "dropped_volume": 0.0, "ops": moves, "rotation": np.eye(3), "exact_solid": None,

@@ -12,7 +12,7 @@ import io
 import numpy as np
 from PIL import Image
 
-from .mesh import Mesh
+from .mesh import Mesh, areas_normals
 
 BACKGROUND = (246, 246, 242)
 
@@ -36,18 +36,24 @@ def render(mesh: Mesh, face_rgb: np.ndarray, size: tuple[int, int] = (800, 600),
     span = max(np.ptp(x) / (w * 0.9), np.ptp(y) / (h * 0.9), 1e-9)
     px = (x / span + w / 2.0) * ss
     py = (h / 2.0 - y / span) * ss
-    _, n = mesh.areas_normals()
-    facing = n @ view < 0
     light = -view + 0.6 * up + 0.3 * right
     light /= np.linalg.norm(light)
-    shade = 0.35 + 0.65 * np.clip(n @ light, 0.0, 1.0)
-    rgb = np.clip(face_rgb.astype(np.float64) * shade[:, None], 0, 255).astype(np.uint8)
-    faces = np.flatnonzero(facing)
-    nearest = _rasterize(px, py, depth, mesh.faces[faces], w * ss, h * ss)
+    zbuf, nearest = _buffers(w * ss, h * ss)
+    rgb = np.empty((len(mesh.faces), 3), dtype=np.uint8)
+    # a chunk of faces at a time: the per-face arrays of all of them at once were the
+    # build's peak memory (flower n = 5: +224 MB for 613k faces)
+    for lo in range(0, len(mesh.faces), CHUNK):
+        part = mesh.faces[lo:lo + CHUNK]
+        _, n = areas_normals(np.take(mesh.vertices, part, axis=0))
+        shade = 0.35 + 0.65 * np.clip(n @ light, 0.0, 1.0)
+        rgb[lo:lo + len(part)] = np.clip(face_rgb[lo:lo + len(part)].astype(np.float64)
+                                         * shade[:, None], 0, 255).astype(np.uint8)
+        facing = np.flatnonzero(n @ view < 0)
+        _draw(px, py, depth, part[facing], lo + facing, zbuf, nearest, w * ss, h * ss)
     pixels = np.empty((h * ss, w * ss, 3), dtype=np.uint8)
     pixels[:] = BACKGROUND
     hit = nearest >= 0
-    pixels[hit] = rgb[faces[nearest[hit]]]
+    pixels.reshape(-1, 3)[hit] = rgb[nearest[hit]]
     img = Image.fromarray(pixels, "RGB")
     img = img.resize((w, h), Image.LANCZOS)
     buf = io.BytesIO()
@@ -55,8 +61,16 @@ def render(mesh: Mesh, face_rgb: np.ndarray, size: tuple[int, int] = (800, 600),
     return buf.getvalue()
 
 
-# Pixels drawn per numpy pass (about 60 bytes each while drawn).
+# Pixels drawn per numpy pass (about 60 bytes each while drawn) ...
 PASS = 1 << 18
+# ... and faces per chunk (about 300 bytes each while drawn).
+CHUNK = 1 << 16
+
+
+def _buffers(w: int, h: int) -> tuple[np.ndarray, np.ndarray]:
+    """(w h,) float32 depth buffer, all infinity, and (w h,) int32 nearest faces, all -1."""
+    # float32 depth, int32 faces: 1600 x 1200 buffers in 15 MB, not 31
+    return np.full(w * h, np.inf, dtype=np.float32), np.full(w * h, -1, dtype=np.int32)
 
 
 def _rasterize(px: np.ndarray, py: np.ndarray, depth: np.ndarray, faces: np.ndarray,
@@ -65,11 +79,25 @@ def _rasterize(px: np.ndarray, py: np.ndarray, depth: np.ndarray, faces: np.ndar
     the pixel's centre, or -1.
 
     px, py : (v,) float64 pixel coordinates, y down; depth : (v,) float64, larger is
-    farther; faces : (f, 3) int64. Scanlines in numpy: every face is cut by the
-    rows of pixel centres it spans, each cut gives the run of centres inside it,
-    and the projection being orthographic, depth is a plane across the face. A
-    Python loop per face (Pillow's polygon) cost 5 s at 2M faces, most of them
-    smaller than a pixel.
+    farther; faces : (f, 3) int64.
+    """
+    zbuf, nearest = _buffers(w, h)
+    for lo in range(0, len(faces), CHUNK):
+        part = faces[lo:lo + CHUNK]
+        _draw(px, py, depth, part, np.arange(lo, lo + len(part)), zbuf, nearest, w, h)
+    return nearest.reshape(h, w).astype(np.int64)
+
+
+def _draw(px: np.ndarray, py: np.ndarray, depth: np.ndarray, faces: np.ndarray,
+          ids: np.ndarray, zbuf: np.ndarray, nearest: np.ndarray, w: int, h: int) -> None:
+    """Draw ``faces`` (k, 3) int64, called ``ids`` (k,), into ``zbuf`` and ``nearest``.
+
+    A pixel takes the nearest face at its centre; of equally near ones, the last
+    drawn, so drawing in chunks gives the picture drawing at once does. Scanlines in
+    numpy: every face is cut by the rows of pixel centres it spans, each cut gives
+    the run of centres inside it, and the projection being orthographic, depth is a
+    plane across the face. A Python loop per face (Pillow's polygon) cost 5 s at 2M
+    faces, most of them smaller than a pixel.
     """
     x, y, z = px[faces], py[faces], depth[faces]
     top = np.maximum(np.ceil(y.min(axis=1) - 0.5), 0).astype(np.int64)
@@ -90,9 +118,6 @@ def _rasterize(px: np.ndarray, py: np.ndarray, depth: np.ndarray, faces: np.ndar
         xa, ya = np.where(flip, x[:, j], x[:, i]), np.where(flip, y[:, j], y[:, i])
         xb, yb = np.where(flip, x[:, i], x[:, j]), np.where(flip, y[:, i], y[:, j])
         edges.append((xa, ya, xb - xa, yb - ya))
-    # float32 depth, int32 faces: 1600 x 1200 buffers in 15 MB, not 31
-    zbuf = np.full(w * h, np.inf, dtype=np.float32)
-    nearest = np.full(w * h, -1, dtype=np.int32)
     width = np.ceil(x.max(axis=1) - x.min(axis=1)) + 1.0
     load = np.cumsum((bottom - top + 1)[drawn] * width[drawn])  # pixels, at most
     cuts = np.searchsorted(load, np.arange(PASS, load[-1] if len(load) else 0, PASS))
@@ -123,8 +148,9 @@ def _rasterize(px: np.ndarray, py: np.ndarray, depth: np.ndarray, faces: np.ndar
         pixel = r * w + col
         np.minimum.at(zbuf, pixel, d)
         won = d == zbuf[pixel]
-        nearest[pixel[won]] = f[won]
-    return nearest.reshape(h, w).astype(np.int64)
+        nearest[pixel[won]] = ids[f[won]]
+
+
 
 
 def thumbnail(png: bytes, size: tuple[int, int] = (256, 256)) -> bytes:

@@ -151,3 +151,10 @@ def test_slabs_tested_in_parallel_find_every_crossing(monkeypatch):
     monkeypatch.setattr(checks, "PARALLEL_FACES", 10)
     split = checks._crossing(mesh, None)
     assert len(one) > 1000 and np.array_equal(split, one)
+
+
+def test_enclosed_volume_summed_in_chunks_is_the_volume(monkeypatch):
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=7.0)
+    ball.apply_translation((40.0, -3.0, 11.0))
+    monkeypatch.setattr(checks, "VOLUME_CHUNK", 97)  # 1280 faces in 14 chunks
+    assert abs(checks.enclosed_volume(mesh_of(ball)) - ball.volume) < 1e-9 * ball.volume

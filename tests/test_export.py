@@ -66,3 +66,17 @@ def test_atomic_write_keeps_the_old_file_on_failure(tmp_path, monkeypatch):
         export.atomic_write(target, b"new")
     assert target.read_bytes() == b"old"
     assert [p.name for p in tmp_path.iterdir()] == ["a.stl"]
+
+
+def test_stl_made_a_chunk_of_faces_at_a_time_is_the_same_file(monkeypatch):
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=5.0)
+    mesh = Mesh(np.asarray(ball.vertices, np.float64), np.asarray(ball.faces, np.int64),
+                np.full(len(ball.faces), -1, np.int64))
+    whole = bytes(export.stl_bytes(mesh))
+    monkeypatch.setattr(export, "CHUNK", 97)  # 1280 faces in 14 chunks
+    assert bytes(export.stl_bytes(mesh)) == whole
+    tm = trimesh.load(io.BytesIO(whole), file_type="stl")
+    assert len(tm.faces) == 1280 and tm.is_watertight and tm.volume == pytest.approx(ball.volume)
+    rec = np.frombuffer(whole[84:], dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
+    np.testing.assert_allclose(rec["n"], ball.face_normals, atol=1e-6)
+    assert (rec["a"] == 0).all()

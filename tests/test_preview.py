@@ -57,3 +57,12 @@ def test_sphere_is_drawn_whole_in_its_colour_on_the_background():
     # the disc is 90% of the height: 135 pixels across
     red = (img[..., 0].astype(int) - img[..., 1]) > 40
     assert abs(red.sum() - np.pi * (135 / 2) ** 2) < 0.05 * np.pi * (135 / 2) ** 2
+
+
+def test_drawing_a_chunk_of_faces_at_a_time_gives_the_same_picture(monkeypatch):
+    s = trimesh.creation.icosphere(subdivisions=4)
+    mesh = mesh_from(s.vertices, s.faces)
+    rgb = np.random.default_rng(1).integers(0, 255, (len(s.faces), 3)).astype(np.uint8)
+    whole = preview.render(mesh, rgb, size=(120, 90))
+    monkeypatch.setattr(preview, "CHUNK", 97)  # 5120 faces in 53 chunks
+    assert preview.render(mesh, rgb, size=(120, 90)) == whole
