@@ -222,11 +222,11 @@ def topology(mesh: Mesh) -> Topology:
 
 # Below this many faces one pymeshlab call is as fast as splitting the work.
 PARALLEL_FACES = 100_000
-# ... and the faces are cut into this many slabs per worker: pymeshlab's test is
-# faster on smaller meshes (measured on the flower's whole, 2 workers: 2 slabs
-# 6.0-6.5 s, 8 slabs 5.0 s, 16 slabs 5.8 s at n = 6; 2 and 8 slabs 1.38 and 1.24 s
-# at n = 5).
-SLABS_PER_WORKER = 4
+# ... and the faces are split into this many boxes per worker: pymeshlab's test is
+# faster on smaller meshes, and on compact boxes more than on slabs (flower n = 7,
+# 2 workers: 8 slabs across x 4.4 s; boxes 8 3.8 s, 16 3.5 s, 32 3.6 s; n = 5 1.2
+# s in slabs, 1.0 s in 16 boxes).
+BOXES_PER_WORKER = 8
 
 
 def _crossing(mesh: Mesh, near: np.ndarray | None) -> np.ndarray:
@@ -236,17 +236,38 @@ def _crossing(mesh: Mesh, near: np.ndarray | None) -> np.ndarray:
     workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
     if workers < 2 or len(mesh.faces) < PARALLEL_FACES:
         return _crossing_among(mesh, np.arange(len(mesh.faces)))
-    # pymeshlab lets go of the GIL, so slabs across x are tested in parallel. Two
-    # faces cross at some point p; the slab holding p holds both, as each face
-    # reaches from its lowest x to its highest.
-    lo, hi = _x_range(mesh)
-    n = SLABS_PER_WORKER * workers
-    cut = np.quantile((lo + hi) / 2.0, np.linspace(0.0, 1.0, n + 1))
-    cut[0], cut[-1] = -np.inf, np.inf
-    slabs = [np.flatnonzero((lo <= cut[j + 1]) & (hi >= cut[j])) for j in range(n)]
+    # pymeshlab lets go of the GIL, so boxes are tested in parallel
+    boxes = _boxes(mesh, np.arange(len(mesh.faces)), BOXES_PER_WORKER * workers)
     with ThreadPoolExecutor(workers) as pool:
-        found = list(pool.map(lambda slab: _crossing_among(mesh, slab), slabs))
+        found = list(pool.map(lambda box: _crossing_among(mesh, box), boxes))
     return np.unique(np.concatenate(found))
+
+
+def _boxes(mesh: Mesh, faces: np.ndarray, n: int) -> list[np.ndarray]:
+    """``faces`` (k,) int64 in about ``n`` groups: space halved, again and again, at the
+    median face centre across its longest extent, each face in every half its box
+    reaches into. Two faces cross at some point p; the box holding p holds both."""
+    if n < 2 or len(faces) < 2:
+        return [faces]
+    f = np.take(mesh.faces, faces, axis=0)
+    # one axis at a time, in float32 (the positions are float32 values): the corners
+    # of all faces at once were 160 MB at 2M faces
+    best = None
+    for axis in range(3):
+        x = np.take(mesh.vertices[:, axis].astype(np.float32), f)
+        # three columns compared, not min(axis=1): numpy reduces short rows slowly
+        lo = np.minimum(np.minimum(x[:, 0], x[:, 1]), x[:, 2])
+        hi = np.maximum(np.maximum(x[:, 0], x[:, 1]), x[:, 2])
+        extent = float(hi.max()) - float(lo.min())
+        if best is None or extent > best[0]:
+            best = (extent, lo, hi)
+        del x, lo, hi
+    del f
+    _, lo, hi = best
+    cut = np.median((lo + hi) / 2.0)
+    below, above = faces[lo <= cut], faces[hi >= cut]
+    del best, lo, hi
+    return _boxes(mesh, below, n // 2) + _boxes(mesh, above, n - n // 2)
 
 
 def _crossing_among(mesh: Mesh, faces: np.ndarray) -> np.ndarray:

@@ -140,9 +140,9 @@ def test_an_edge_of_three_faces_is_non_manifold():
     assert {0, len(f) - 1} <= set(t.bad_faces.tolist())
 
 
-def test_slabs_tested_in_parallel_find_every_crossing(monkeypatch):
+def test_boxes_tested_in_parallel_find_every_crossing(monkeypatch):
     # a row of overlapping spheres, merely put together: their faces cross along every
-    # circle where two meet, and the slab cuts (by face count) fall among them
+    # circle where two meet, and the boxes' cuts (median face centres) fall among them
     balls = [trimesh.creation.icosphere(4, 1.0).apply_translation((1.3 * k, 0.1 * k, 0))
              for k in range(12)]
     mesh = mesh_of(trimesh.util.concatenate(balls))
