@@ -137,6 +137,19 @@ def apply_base(solid: m3d.Manifold, base: str, cut: float, plinth_height: float,
     return solid.translate(ops[-1][1]), ops
 
 
+def motion(ops: list[tuple]) -> tuple[np.ndarray, np.ndarray]:
+    """R (3, 3) and t (3,), p -> R p + t: where recorded finishing operations move a
+    point (trimming and adding a plinth move none)."""
+    r, t = np.eye(3), np.zeros(3)
+    for op, arg in ops:
+        if op == "rotate":
+            m = rotation_matrix(arg[0], arg[1])
+            r, t = m @ r, m @ t
+        elif op == "translate":
+            t = t + np.asarray(arg, dtype=np.float64)
+    return r, t
+
+
 def replay(solid: m3d.Manifold, ops: list[tuple], parts_only: bool = True) -> m3d.Manifold:
     """Apply recorded finishing operations to ``solid`` in the same order, with the same
     floating-point steps, so its surfaces coincide exactly with the finished model's.

@@ -18,9 +18,9 @@ Merged trunks that run across placements, capsules absorbed in one place and
 not in another, tropism, ``$``: any of these make placements differ, and those
 are then built from their own capsules, as without this module. The copy's
 polygonal capsules are turned with it, so its facets differ from the ones built
-in place, within the same tolerance. Depth and colour may differ: once unioned,
-every placed capsule's triangles are given the ID of the kept capsule they stand
-for (:func:`union.unshare`), whose colour they then take.
+in place, within the same tolerance. Depth and colour may differ: once meshed,
+every placed capsule's triangles are named after the kept capsule they stand for
+(mesh.Sources, from each copy's motion), whose colour they then take.
 """
 
 from __future__ import annotations

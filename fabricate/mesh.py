@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import itertools
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
 
 import manifold3d as m3d
 import numpy as np
+
+from .errors import GeometryError
+from .segments import Segments, rotation_z
 
 
 @dataclass(frozen=True)
@@ -66,6 +69,85 @@ class Mesh:
         return _areas_normals(self.corner(1) - a, self.corner(2) - a)
 
 
+@dataclass(frozen=True)
+class Sources:
+    """Which segment each triangle of a union comes from, read from its run.
+
+    ``ids`` maps manifold3d original IDs to segment indices (plates after the
+    segments). Shared solids (union.shared) are placed as rigid copies, which carry
+    the IDs of the capsules built: with ``kept`` (the section's kept capsules), a
+    capsule run is named after the kept capsule its motion takes the built one onto,
+    and its section is the copy of the section that capsule is in.
+    """
+
+    ids: Mapping[int, int]
+    kept: Segments | None = None
+    # the kept capsules' end points where each (copies, placement) puts them, as a
+    # KD-tree: built once for the seven pieces of a placed whole, not seven times
+    _targets: dict = field(default_factory=dict, compare=False, repr=False)
+
+
+# How far (mm) a placed capsule's end points may lie from those of the kept capsule
+# it stands for (instances.EPS matched them to 1e-7).
+STAND_REACH = 1e-6
+
+
+def built_behind(solid: m3d.Manifold, sources: Sources) -> np.ndarray:
+    """(n,) int64 for each kept capsule the built one its triangles in ``solid`` (a
+    section, not moved since its union) were copied from; itself where it was built
+    or left no triangle. A re-roll turns a copy by turning what it was copied from."""
+    mm = solid.to_mesh64()
+    built = _run_sources(np.asarray(mm.run_original_id, dtype=np.int64), sources)
+    motion = np.asarray(mm.run_transform, dtype=np.float64).reshape(-1, 4, 3)
+    cap = (built >= 0) & (built < len(sources.kept))
+    stands, _ = _stand_for(built[cap], motion[cap], sources, 1, None)
+    canon = np.arange(len(sources.kept), dtype=np.int64)
+    canon[stands] = built[cap]
+    return canon
+
+
+def _run_sources(run_ids: np.ndarray, sources: Sources | None) -> np.ndarray:
+    ids = sources.ids if sources is not None else {}
+    # map the (few) runs, not the triangles
+    return np.array([ids.get(int(i), -1) for i in run_ids], dtype=np.int64)
+
+
+def _stand_for(built: np.ndarray, motion: np.ndarray, sources: Sources, copies: int,
+               placement: tuple[np.ndarray, np.ndarray] | None
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """(r,) int64 kept capsule and (r,) int64 section each run stands for.
+
+    built : (r,) int64 built capsule of each run; motion : (r, 4, 3) its run
+    transform (rows: the images of x, y, z, then the translation). The kept
+    capsules of every section are moved where the whole went: turned about z into
+    their section, then by ``placement`` (R (3, 3), t (3,): p -> R p + t, None for
+    none). Matched by both end points, as two capsules can share a midpoint.
+    """
+    from scipy.spatial import cKDTree
+
+    kept = sources.kept
+    key = (copies, None if placement is None else placement[0].tobytes() + placement[1].tobytes())
+    tree = sources._targets.get(key)
+    if tree is None:
+        r, t = placement if placement is not None else (np.eye(3), np.zeros(3))
+        targets = []
+        for k in range(copies):
+            turn = r @ rotation_z(360.0 * k / copies)
+            targets.append(np.hstack([kept.start @ turn.T + t, kept.end @ turn.T + t]))
+        tree = sources._targets[key] = cKDTree(np.vstack(targets))
+    rot, shift = motion[:, :3], motion[:, 3]
+    a = np.einsum("ri,rij->rj", kept.start[built], rot) + shift
+    b = np.einsum("ri,rij->rj", kept.end[built], rot) + shift
+    d1, s1 = tree.query(np.hstack([a, b]))
+    d2, s2 = tree.query(np.hstack([b, a]))
+    dist, stands = np.minimum(d1, d2), np.where(d1 <= d2, s1, s2)
+    n = len(kept)
+    if len(dist) and (dist.max() > STAND_REACH
+                      or np.any(kept.radius[stands % n] != kept.radius[built])):
+        raise GeometryError("a shared sub-structure was placed where no capsule is (a bug)")
+    return stands % n, stands // n
+
+
 def areas_normals(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Triangles (f, 3, 3) -> (f,) areas and (f, 3) unit normals (zero where degenerate)."""
     t = np.asarray(tri, dtype=np.float64)
@@ -87,25 +169,25 @@ def _areas_normals(e1: np.ndarray, e2: np.ndarray) -> tuple[np.ndarray, np.ndarr
 GRID = 2.0 ** -16
 
 
-def from_manifold(solid: m3d.Manifold, id_to_source: dict[int, int] | None = None,
-                  copies: int = 1, frame: np.ndarray | None = None,
+def from_manifold(solid: m3d.Manifold, sources: Sources | None = None, copies: int = 1,
+                  placement: tuple[np.ndarray, np.ndarray] | None = None,
                   collapse: bool = True) -> Mesh:
     """The mesh a file reader will see: snapped float32 positions, equal positions welded.
 
-    ``id_to_source`` maps manifold original IDs to segment indices. Each triangle's
-    section is read from the rotation manifold3d recorded for its run (the copies of
-    one section share IDs but not transforms), after undoing ``frame`` (3, 3), the
-    rotation applied to the whole solid since. Triangles that welding collapses to
-    zero area are dropped, as STL readers do. ``collapse=False``: the solid has been
-    through :func:`collapse_slivers` already.
+    Each triangle's source is read from its run (:class:`Sources`), its section from
+    the rotation manifold3d recorded for the run (the copies of one section share IDs
+    but not transforms), after undoing ``placement`` (R (3, 3), t (3,): p -> R p + t,
+    the motion of the whole solid since its copies were turned into place).
+    Triangles that welding collapses to zero area are dropped, as STL readers do.
+    ``collapse=False``: the solid has been through :func:`collapse_slivers` already.
     """
     v, faces, _, source, section = _arrays((collapse_slivers(solid) if collapse else solid)
-                                           .to_mesh64(), id_to_source, copies, frame)
+                                           .to_mesh64(), sources, copies, placement)
     return weld(_snap(v), faces, source, section)
 
 
 def from_pieces(core: m3d.Manifold, outers: Iterable[m3d.Manifold], copies: int, cut_id: int,
-                id_to_source: dict[int, int],
+                sources: Sources,
                 place: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> Mesh:
     """The mesh of ``core`` with the ``copies`` rotated ``outers`` placed against it
     (union.core, union.turned), moved by ``place(lo, hi)`` (3,) for its bounding box
@@ -119,7 +201,7 @@ def from_pieces(core: m3d.Manifold, outers: Iterable[m3d.Manifold], copies: int,
     verts, faces, source, section, seam = [], [], [], [], []
     offset = 0
     for part in itertools.chain([core], outers):
-        v, f, ids, src, sec = _arrays(part.to_mesh64(), id_to_source, copies, None)
+        v, f, ids, src, sec = _arrays(part.to_mesh64(), sources, copies, None)
         del part
         keep = ids != cut_id
         verts.append(v)
@@ -202,7 +284,8 @@ def _snap(v: np.ndarray) -> np.ndarray:
     return s.astype(np.float32)
 
 
-def _arrays(mm, id_to_source: dict[int, int] | None, copies: int, frame: np.ndarray | None
+def _arrays(mm, sources: Sources | None, copies: int,
+            placement: tuple[np.ndarray, np.ndarray] | None
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(v, 3) float64 positions, (f, 3) int64 faces, and (f,) int64 original ID,
     source and section of a manifold3d Mesh64 (see :func:`from_manifold`)."""
@@ -211,19 +294,21 @@ def _arrays(mm, id_to_source: dict[int, int] | None, copies: int, frame: np.ndar
     run_index = np.asarray(mm.run_index, dtype=np.int64)
     run_ids = np.asarray(mm.run_original_id, dtype=np.int64)
     per_run = np.diff(run_index) // 3
-    # map the (few) runs, not the triangles
-    run_source = np.array([(id_to_source or {}).get(int(i), -1) for i in run_ids],
-                          dtype=np.int64)
-    source = np.repeat(run_source, per_run)
-    section = np.zeros(len(faces), dtype=np.int64)
+    run_source = _run_sources(run_ids, sources)
+    run_section = np.zeros(len(run_ids), dtype=np.int64)
+    motion = np.asarray(mm.run_transform, dtype=np.float64).reshape(-1, 4, 3)
     if copies > 1 and len(run_ids):
-        rt = np.asarray(mm.run_transform, dtype=np.float64).reshape(-1, 4, 3)[:, :3, :]
         # run_transform rows: the images of x, y, z; undo the later whole-solid rotation
-        rot = np.einsum("ij,rkj->rki", (frame if frame is not None else np.eye(3)).T, rt)
+        r = placement[0] if placement is not None else np.eye(3)
+        rot = np.einsum("ij,rkj->rki", r.T, motion[:, :3])
         angle = np.degrees(np.arctan2(rot[:, 0, 1], rot[:, 0, 0])) % 360.0
         run_section = np.round(angle / (360.0 / copies)).astype(np.int64) % copies
-        section = np.repeat(run_section, per_run)
-    return verts, faces, np.repeat(run_ids, per_run), source, section
+    if sources is not None and sources.kept is not None:
+        cap = (run_source >= 0) & (run_source < len(sources.kept))
+        run_source[cap], run_section[cap] = _stand_for(run_source[cap], motion[cap],
+                                                       sources, copies, placement)
+    return (verts, faces, np.repeat(run_ids, per_run), np.repeat(run_source, per_run),
+            np.repeat(run_section, per_run))
 
 
 def collapse_slivers(solid: m3d.Manifold) -> m3d.Manifold:

@@ -19,7 +19,8 @@ import numpy as np
 from . import (__version__, analysis, checks, colors, export, finish, heap, instances,
                lsystem, materials, preview, reduce, report, solids, turtle, union)
 from .errors import FabricateError, GeometryError, SpecError
-from .mesh import Mesh, collapse_near, collapse_slivers, from_manifold, from_pieces
+from .mesh import (Mesh, Sources, built_behind, collapse_near, collapse_slivers, from_manifold,
+                   from_pieces)
 from .profiles import Profile, Tolerances
 from .segments import Polygons, Segments, radial_copies, radial_polygons
 from .spec import MAX_ITERATIONS, Spec
@@ -401,7 +402,6 @@ def _finish(exact, plan: _Plan, build_volume,
             "dropped_volume": dropped_volume}
     ops.append(("translate", finish.placement(solid, build_volume)))
     info["ops"] = ops  # to bring the parts where the model went (materials.regions)
-    info["rotation"] = finish.rotation_matrix(*orientation)
     solid = solid.translate(ops[-1][1])
     info["exact_solid"] = solid
     return solid, info
@@ -438,13 +438,12 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
         id_to_source = {p.original_id(): int(i) for i, p in zip(built, parts)}
         for k, p in enumerate(plate_parts):
             id_to_source[p.original_id()] = len(seg) + k
-        canon = None
         if shared is None:
             exact = union.section(parts + plate_parts)
+            sources = Sources(id_to_source)
         else:
-            exact, id_to_source, canon = union.unshare(
-                union.shared(shared, dict(zip(built.tolist(), parts)), plate_parts),
-                id_to_source, seg)
+            exact = union.shared(shared, dict(zip(built.tolist(), parts)), plate_parts)
+            sources = Sources(id_to_source, seg)  # copies named from their motions
         bad_mesh, bad = None, None
         cut = None
         if copies > 1:
@@ -459,13 +458,13 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
             # A section whose defects mend in place goes on: the whole is mended
             # the same way (its unrotated copy is this very mesh). One that does not
             # is re-rolled here, at a fraction of the cost of the whole.
-            sm, sv, _ = _mend(from_manifold(exact, id_to_source, collapse=False), tol)
+            sm, sv, _ = _mend(from_manifold(exact, sources, collapse=False), tol)
             heap.release()
             if not sv.clean:
                 bad_mesh, bad = sm, sv
         if bad is None:
-            solid, info, mesh, v = _whole(exact, copies, plan, tol, id_to_source, cut,
-                                          keep_solid, rho)
+            solid, info, mesh, v = _whole(exact, copies, plan, tol, sources, cut, keep_solid,
+                                          rho)
             if v.ok:
                 # for materials.regions, which runs (multi-material) only unshared,
                 # where these are every capsule
@@ -487,15 +486,15 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
             continue
         if stuck:
             break
-        if canon is not None:  # a copy turns with the capsule it was built from
-            involved = np.unique(canon[involved])
+        if shared is not None:  # a copy turns with the capsule it was built from
+            involved = np.unique(built_behind(exact, sources)[involved])
         roll = roll.copy()
         roll[involved] = rng.uniform(0.0, 2.0 * np.pi, len(involved))
     assert last is not None
     raise GeometryError("the union is not a clean solid: " + "; ".join(last.problems()))
 
 
-def _whole(one, copies: int, plan: _Plan, tol: Tolerances, id_to_source: dict[int, int],
+def _whole(one, copies: int, plan: _Plan, tol: Tolerances, sources: Sources,
            cut: float | None = None, keep_solid: bool = True, core_radius: float = 0.0):
     """Rotate ``one`` section into place, finish, and verify the mesh as written,
     mending what rounding left in place. ``cut``: the height the section was cut
@@ -507,11 +506,12 @@ def _whole(one, copies: int, plan: _Plan, tol: Tolerances, id_to_source: dict[in
     base is known without the whole.
     """
     if core_radius > 0 and (cut is not None or plan.base == "none"):
-        placed = _placed(one, copies, core_radius, cut, tol, id_to_source)
+        placed = _placed(one, copies, core_radius, cut, tol, sources)
         if placed is not None:
             return placed
     solid, info = _finish(union.around(one, copies), plan, tol.build_volume, trimmed=cut)
-    mesh = from_manifold(solid, id_to_source, copies, info["rotation"], collapse=copies == 1)
+    mesh = from_manifold(solid, sources, copies, finish.motion(info["ops"]),
+                         collapse=copies == 1)
     if not keep_solid:
         solid = info["exact_solid"] = None
     heap.release()
@@ -520,7 +520,7 @@ def _whole(one, copies: int, plan: _Plan, tol: Tolerances, id_to_source: dict[in
 
 
 def _placed(one, copies: int, radius: float, cut: float | None, tol: Tolerances,
-            id_to_source: dict[int, int]):
+            sources: Sources):
     """:func:`_whole` for copies that meet only within ``radius`` of the axis: their
     core unioned, their outer parts placed against it (union.core, mesh.from_pieces),
     lifted onto the bed and centred as :func:`_finish` would. None unless the mesh
@@ -532,12 +532,12 @@ def _placed(one, copies: int, radius: float, cut: float | None, tol: Tolerances,
         moves.append(("translate", finish.bed_shift(lo, hi, tol.build_volume)))
         return moves[-1][1]
 
-    mesh = from_pieces(core, union.turned(outer, copies), copies, cut_id, id_to_source, place)
+    mesh = from_pieces(core, union.turned(outer, copies), copies, cut_id, sources, place)
     del core, outer  # manifold3d holds about 450 bytes a triangle while they live
     heap.release()
     info: dict[str, Any] = {
         "base": "flat" if cut is not None else "none", "orientation": (0, 0), "dropped": 0,
-        "dropped_volume": 0.0, "ops": moves, "rotation": np.eye(3), "exact_solid": None,
+        "dropped_volume": 0.0, "ops": moves, "exact_solid": None,
         "core_radius": radius}
     mesh, v, info["mended_faces"] = _mend(mesh, tol)
     return (None, info, mesh, v) if v.ok else None

@@ -7,7 +7,8 @@ would differ) and costs one section's union plus the seams. Where the copies
 meet only near the axis, only that part of them is unioned (:func:`core`), and
 the rest of each copy is placed as it is (mesh.from_pieces). Within a section,
 sub-structures the derivation repeats (instances.py) are unioned once each and
-placed as rigid copies (:func:`shared`, then :func:`unshare`).
+placed as rigid copies (:func:`shared`); their triangles are named after the
+capsules they stand for when meshed (mesh.Sources).
 """
 
 from __future__ import annotations
@@ -63,55 +64,6 @@ def shared(plan: Shared, parts: Mapping[int, m3d.Manifold],
     for items in plan.groups:
         done.append(_batch([solid(it) for it in items]))
     return _batch([solid(it) for it in plan.root] + list(extra))
-
-
-def unshare(solid: m3d.Manifold, id_to_source: Mapping[int, int], seg: Segments
-            ) -> tuple[m3d.Manifold, dict[int, int], np.ndarray]:
-    """``solid`` (from :func:`shared`) with each placed capsule's triangles under an ID
-    of its own: the copies of a shared solid carry the IDs of the capsules that were
-    built, so their colours, and the sections read from their runs, would be the
-    built ones'. Each run's motion takes its built capsule onto the kept capsule it
-    stands for (``seg``; indices from ``id_to_source``, plates after them).
-
-    Returns the relabelled solid (no motions left in its runs), its ID -> segment map,
-    and (n,) int64 the built capsule behind each kept one (whose roll it has).
-    """
-    from scipy.spatial import cKDTree
-
-    mm = solid.to_mesh64()
-    ids = np.asarray(mm.run_original_id, dtype=np.int64)
-    motion = np.asarray(mm.run_transform, dtype=np.float64).reshape(-1, 4, 3)
-    src = np.array([id_to_source.get(int(i), -1) for i in ids], dtype=np.int64)
-    cap = (src >= 0) & (src < len(seg))
-    # matched by both end points, as two capsules can share a midpoint
-    ends = np.hstack([seg.start, seg.end])
-    rot, shift = motion[cap, :3], motion[cap, 3]
-    a = np.einsum("ri,rij->rj", seg.start[src[cap]], rot) + shift
-    b = np.einsum("ri,rij->rj", seg.end[src[cap]], rot) + shift
-    tree = cKDTree(ends)
-    d1, s1 = tree.query(np.hstack([a, b]))
-    d2, s2 = tree.query(np.hstack([b, a]))
-    dist, stands = np.minimum(d1, d2), np.where(d1 <= d2, s1, s2)
-    if len(dist) and (dist.max() > 1e-6 or np.any(seg.radius[stands] != seg.radius[src[cap]])):
-        raise GeometryError("a shared sub-structure was placed where no capsule is (a bug)")
-    first = m3d.Manifold.reserve_ids(len(seg))
-    new_ids = ids.copy()
-    new_ids[cap] = first + stands
-    merge = {k: np.array(getattr(mm, k), dtype=np.uint64)
-             for k in ("merge_from_vert", "merge_to_vert") if len(getattr(mm, k))}
-    out = m3d.Manifold(m3d.Mesh64(
-        vert_properties=np.array(mm.vert_properties, dtype=np.float64),
-        tri_verts=np.array(mm.tri_verts, dtype=np.uint64).reshape(-1, 3),
-        run_index=np.array(mm.run_index, dtype=np.uint64),
-        run_original_id=new_ids.astype(np.uint32), **merge))
-    if out.status() != m3d.Error.NoError:
-        raise GeometryError(f"the shared section did not rebuild: manifold3d status "
-                            f"{out.status().name}")
-    canon = np.arange(len(seg), dtype=np.int64)
-    canon[stands] = src[cap]
-    mapping = {first + i: i for i in range(len(seg))}
-    mapping.update({int(i): int(s) for i, s in zip(ids[~cap], src[~cap]) if s >= 0})
-    return out, mapping, canon
 
 
 def _batch(parts: list[m3d.Manifold]) -> m3d.Manifold:

@@ -10,7 +10,7 @@ import pytest
 import trimesh
 from typer.testing import CliRunner
 
-from fabricate import pipeline, profiles, spec, turtle
+from fabricate import finish, pipeline, profiles, spec, turtle
 from fabricate.cli import app
 from fabricate.errors import GeometryError
 
@@ -174,3 +174,15 @@ def test_fdm_profiles_share_the_geometry_and_contain_the_smallest_bed():
         assert (p.min_feature, p.tolerance, p.layer_height, p.nozzle_diameter) == (
             ref.min_feature, ref.tolerance, ref.layer_height, ref.nozzle_diameter)
         assert all(a >= b for a, b in zip(p.build_volume, ref.build_volume)), name
+
+
+def test_motion_moves_points_where_replay_moves_the_solid():
+    cube = m3d.Manifold.cube((1.0, 2.0, 3.0))
+    ops = [("rotate", (30.0, -45.0, 0.0)), ("translate", (1.0, 2.0, 3.0)), ("trim", -50.0),
+           ("rotate", (90.0, 0.0, 0.0)), ("translate", (0.0, 0.0, 7.5))]
+    r, t = finish.motion(ops)
+    before = np.asarray(cube.to_mesh64().vert_properties, dtype=np.float64)[:, :3]
+    after = np.asarray(finish.replay(cube, ops).to_mesh64().vert_properties)[:, :3]
+    moved = before @ r.T + t
+    # the same points, in whatever order manifold3d keeps them
+    assert np.abs(np.sort(moved, axis=0) - np.sort(after, axis=0)).max() < 1e-12

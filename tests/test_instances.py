@@ -12,7 +12,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from fabricate import instances, pipeline, profiles, reduce, solids, spec, turtle, union
-from fabricate.mesh import from_manifold
+from fabricate.mesh import Sources, built_behind, from_manifold
 from fabricate.profiles import Tolerances
 
 from conftest import paper_flower, write_spec
@@ -181,15 +181,15 @@ def _off_surface(mesh, seg) -> np.ndarray:
 
 
 def test_every_triangle_names_the_capsule_it_lies_on():
-    # colours, sections and re-rolls read a triangle's capsule from its ID: after
-    # unshare a copy's triangles name the kept capsule they stand for, not the built one
+    # colours, sections and re-rolls read a triangle's capsule from its run: a copy's
+    # triangles name the kept capsule they stand for, not the built one
     r, shared = _section(paper_flower(4, 75, 0.4))
     caps = solids.capsules(r.segments.select(shared.build), TOL.chord_error,
                            np.zeros(len(shared.build)), r.sides[shared.build])
     ids = {p.original_id(): int(i) for i, p in zip(shared.build, caps)}
     placed = union.shared(shared, dict(zip(shared.build.tolist(), caps)))
-    solid, new_ids, canon = union.unshare(placed, ids, r.segments)
-    mesh = from_manifold(solid, new_ids)
+    mesh = from_manifold(placed, Sources(ids, r.segments))
+    canon = built_behind(placed, Sources(ids, r.segments))
     assert np.all(mesh.source >= 0)
     off = _off_surface(mesh, r.segments)
     # within the facets' depth, but for faces manifold3d merged across the exactly
@@ -200,9 +200,12 @@ def test_every_triangle_names_the_capsule_it_lies_on():
     assert len(np.unique(mesh.source)) > 0.9 * len(r.segments)  # not just the built ones
     assert set(canon.tolist()) <= set(shared.build.tolist())
     assert np.array_equal(canon[shared.build], shared.build)
-    before = from_manifold(placed, ids)  # the copies still name the built capsules
+    before = from_manifold(placed, Sources(ids))  # by ID alone copies name the built ones
     assert np.min(_off_surface(before, r.segments)) < -1.0
-    assert abs(solid.volume() - placed.volume()) < 1e-9 * placed.volume()
+    # every copy stands for a kept capsule it was copied from (same radius, moved onto it)
+    copied = canon != np.arange(len(canon))
+    assert copied.sum() > 0.5 * len(canon) and not np.isin(np.flatnonzero(copied),
+                                                          shared.build).any()
 
 
 def test_copies_at_other_depths_keep_their_colours(tmp_path, monkeypatch):
