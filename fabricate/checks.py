@@ -11,7 +11,7 @@ import numpy as np
 import pymeshlab
 
 from .errors import GeometryError
-from .mesh import Mesh, compact
+from .mesh import Mesh, chunks, compact
 
 
 @dataclass(frozen=True)
@@ -326,15 +326,11 @@ def enclosed_volume(mesh: Mesh) -> float:
     # a chunk of faces at a time: the three corner arrays of all of them were this
     # check's peak (flower n = 7: +160 MB at 2.3M faces)
     total = 0.0
-    for lo in range(0, len(mesh.faces), VOLUME_CHUNK):
-        tri = np.take(mesh.vertices, mesh.faces[lo:lo + VOLUME_CHUNK], axis=0)
+    for part in chunks(len(mesh.faces)):
+        tri = np.take(mesh.vertices, mesh.faces[part], axis=0)
         a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
         total += float(np.einsum("ij,ij->", a, np.cross(b, c)))
     return total / 6.0
-
-
-# Faces per chunk of enclosed_volume's sum.
-VOLUME_CHUNK = 1 << 16
 
 
 def verify(mesh: Mesh) -> Verification:

@@ -17,7 +17,7 @@ from pathlib import Path
 import lib3mf
 import numpy as np
 
-from .mesh import Mesh, areas_normals
+from .mesh import Mesh, areas_normals, chunks
 
 
 def remove_stale_parts(folder: Path, name: str) -> None:
@@ -58,16 +58,14 @@ def stl_bytes(mesh: Mesh, header: str = "fabricate") -> bytearray:
     rec = np.frombuffer(data, dtype=_STL_RECORD, offset=84)
     # the float32 positions are the mesh's own (Mesh.vertices are float32 values)
     verts = mesh.vertices.astype(np.float32)
-    for lo in range(0, f, CHUNK):
-        part = mesh.faces[lo:lo + CHUNK]
-        rec["n"][lo:lo + len(part)] = areas_normals(np.take(mesh.vertices, part, axis=0))[1]
-        rec["v"][lo:lo + len(part)] = np.take(verts, part, axis=0)
+    for part in chunks(f):
+        faces = mesh.faces[part]
+        rec["n"][part] = areas_normals(np.take(mesh.vertices, faces, axis=0))[1]
+        rec["v"][part] = np.take(verts, faces, axis=0)
     return data
 
 
 _STL_RECORD = np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
-# Faces per chunk of the STL's records.
-CHUNK = 1 << 16
 
 
 def threemf_bytes(mesh: Mesh, title: str, metadata: dict[str, str],

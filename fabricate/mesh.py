@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import itertools
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 
 import manifold3d as m3d
@@ -64,9 +64,13 @@ class Mesh:
 
     def areas_normals(self) -> tuple[np.ndarray, np.ndarray]:
         """(f,) face areas in mm² and (f, 3) unit normals."""
-        # from the corners, not from ``triangles``: (f, 3, 3) is 160 MB at 2M faces
-        a = self.corner(0)
-        return _areas_normals(self.corner(1) - a, self.corner(2) - a)
+        # a chunk of faces at a time: the corners and edges of all faces at once were
+        # 300 MB at 2M faces
+        area, unit = np.empty(len(self.faces)), np.empty((len(self.faces), 3))
+        for part in chunks(len(self.faces)):
+            t = np.take(self.vertices, self.faces[part], axis=0)
+            area[part], unit[part] = _areas_normals(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+        return area, unit
 
 
 @dataclass(frozen=True)
@@ -146,6 +150,17 @@ def _stand_for(built: np.ndarray, motion: np.ndarray, sources: Sources, copies: 
                       or np.any(kept.radius[stands % n] != kept.radius[built])):
         raise GeometryError("a shared sub-structure was placed where no capsule is (a bug)")
     return stands % n, stands // n
+
+
+# Faces per chunk where per-face arrays of a whole mesh are made a chunk at a time
+# (normals, volume, preview, STL): all at once they were each stage's peak memory.
+CHUNK = 1 << 16
+
+
+def chunks(n: int) -> Iterator[slice]:
+    """Slices of ``n`` faces, CHUNK at a time."""
+    size = CHUNK
+    return (slice(lo, min(lo + size, n)) for lo in range(0, n, size))
 
 
 def areas_normals(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
@@ -199,9 +200,6 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
             plan, keep_solid=multi_material, shared=shared)
     size = mesh.bounds()[1] - mesh.bounds()[0]
     finish.check_fits(size, tol.build_volume, profile.name)
-    with stage("analysis"):
-        over = analysis.overhang(mesh, profile.max_overhang, profile.nozzle_diameter)
-        contact = analysis.bed_contact_area(mesh)
     with stage("color"):
         keys = colors.part_keys(reduced, poly, spec.color_by, info["plate_owner"])
         tri_color, color_keys, _ = colors.compact(colors.triangle_keys(mesh, keys, spec.color_by))
@@ -225,90 +223,104 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         with stage("preview"):
             rgb = np.asarray(palette, dtype=np.uint8)[tri_color]
             png = preview.render(mesh, rgb)
+    spec_hash = hashlib.sha256(spec.source.encode("utf-8")).hexdigest()
+    # lib3mf lets go of the GIL: the 3MF is written while the analysis and the STL
+    # are made, on the other core
+    pool = ThreadPoolExecutor(1) if out_dir is not None and "3mf" in spec.formats else None
+    threemf = None if pool is None else pool.submit(
+        _threemf, spec, mesh, tri_color, palette, parts_3mf, png, spec_hash)
+    try:
+        with stage("analysis"):
+            over = analysis.overhang(mesh, profile.max_overhang, profile.nozzle_diameter)
+            contact = analysis.bed_contact_area(mesh)
+        rep: dict[str, Any] = {
+            "name": spec.name,
+            "fabricate": __version__,
+            "printer": profile.id,
+            "tolerance_mm": profile.tolerance,
+            "iterations": iterations,
+            "segments": drawn,
+            "polygons": len(poly) * spec.copies,
+            "scale": scale,
+            "capsules": len(reduced) * spec.copies,
+            "reduction": {"merged": plan_r.merged * spec.copies, "buried": plan_r.buried * spec.copies,
+                          "absorbed": plan_r.absorbed * spec.copies,
+                          "facet_share": plan_r.facet_share},
+            "shared": info["shared"],
+            "core_radius_mm": info.get("core_radius"),
+            "thickened": int(thin.sum()) * spec.copies,
+            "triangles": verification.triangles,
+            "volume_mm3": verification.volume_mm3,
+            **analysis.material(verification.volume_mm3, profile.density, profile.filament_diameter),
+            "bbox_mm": [float(x) for x in size],
+            "thinnest_strand_mm": {"drawn": thinnest_before,
+                                   "printed": float(2.0 * reduced.radius.min()) if len(reduced) else None},
+            "base": info["base"],
+            "base_contact_mm2": contact,
+            "orientation_deg": list(info["orientation"]),
+            "islands_dropped": info["dropped"],
+            "islands_dropped_mm3": info["dropped_volume"],
+            "overhang_mm2": over.area_mm2,
+            "overhang_percent": over.percent,
+            "supports_needed": over.supports_needed,
+            "color_by": spec.color_by,
+            "colors": len(color_keys),
+            "palette": ["#%02x%02x%02x" % c for c in palette],
+            "multi_material_parts": len(parts_3mf) if parts_3mf is not None else 0,
+            "colors_merged": merged,
+            "bodies": verification.bodies,
+            "genus": verification.genus,
+            "watertight": verification.watertight,
+            "self_intersecting_faces": verification.self_intersecting_faces,
+            "union_attempts": attempts,
+            "defects_mended": info["mended_faces"],
+            "spec_sha256": spec_hash,
+            "seconds": {},
+        }
+        outputs: list[Path] = []
+        if out_dir is not None:
+            with stage("export"):
+                export.remove_stale_parts(out_dir, spec.name)
+                files = _files(spec, out_dir, mesh, png, threemf)
+                for path, data in files:
+                    export.atomic_write(path, data)
+                    outputs.append(path)
+        rep["seconds"] = {k: round(v, 4) for k, v in stage.seconds.items()}
+        rep["seconds"]["total"] = round(sum(stage.seconds.values()), 4)
+        if out_dir is not None:
+            path = out_dir / f"{spec.name}.report.json"
+            export.atomic_write(path, report.to_json(rep))
+            outputs.append(path)
+        return Built(mesh, rep, tuple(outputs), png)
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True)
 
-    rep: dict[str, Any] = {
-        "name": spec.name,
-        "fabricate": __version__,
-        "printer": profile.id,
-        "tolerance_mm": profile.tolerance,
-        "iterations": iterations,
-        "segments": drawn,
-        "polygons": len(poly) * spec.copies,
-        "scale": scale,
-        "capsules": len(reduced) * spec.copies,
-        "reduction": {"merged": plan_r.merged * spec.copies, "buried": plan_r.buried * spec.copies,
-                      "absorbed": plan_r.absorbed * spec.copies,
-                      "facet_share": plan_r.facet_share},
-        "shared": info["shared"],
-        "core_radius_mm": info.get("core_radius"),
-        "thickened": int(thin.sum()) * spec.copies,
-        "triangles": verification.triangles,
-        "volume_mm3": verification.volume_mm3,
-        **analysis.material(verification.volume_mm3, profile.density, profile.filament_diameter),
-        "bbox_mm": [float(x) for x in size],
-        "thinnest_strand_mm": {"drawn": thinnest_before,
-                               "printed": float(2.0 * reduced.radius.min()) if len(reduced) else None},
-        "base": info["base"],
-        "base_contact_mm2": contact,
-        "orientation_deg": list(info["orientation"]),
-        "islands_dropped": info["dropped"],
-        "islands_dropped_mm3": info["dropped_volume"],
-        "overhang_mm2": over.area_mm2,
-        "overhang_percent": over.percent,
-        "supports_needed": over.supports_needed,
-        "color_by": spec.color_by,
-        "colors": len(color_keys),
-        "palette": ["#%02x%02x%02x" % c for c in palette],
-        "multi_material_parts": len(parts_3mf) if parts_3mf is not None else 0,
-        "colors_merged": merged,
-        "bodies": verification.bodies,
-        "genus": verification.genus,
-        "watertight": verification.watertight,
-        "self_intersecting_faces": verification.self_intersecting_faces,
-        "union_attempts": attempts,
-        "defects_mended": info["mended_faces"],
-        "spec_sha256": hashlib.sha256(spec.source.encode("utf-8")).hexdigest(),
-        "seconds": {},
-    }
-    outputs: list[Path] = []
-    if out_dir is not None:
-        with stage("export"):
-            export.remove_stale_parts(out_dir, spec.name)
-            files = _files(spec, out_dir, mesh, tri_color, palette, parts_3mf, png,
-                           rep["spec_sha256"])
-            for path, data in files:
-                export.atomic_write(path, data)
-                outputs.append(path)
-    rep["seconds"] = {k: round(v, 4) for k, v in stage.seconds.items()}
-    rep["seconds"]["total"] = round(sum(stage.seconds.values()), 4)
-    if out_dir is not None:
-        path = out_dir / f"{spec.name}.report.json"
-        export.atomic_write(path, report.to_json(rep))
-        outputs.append(path)
-    return Built(mesh, rep, tuple(outputs), png)
 
-
-def _files(spec: Spec, out_dir: Path, mesh: Mesh, tri_color: np.ndarray,
-           palette: list[tuple[int, int, int]], parts: list[tuple[int, Mesh]] | None,
-           png: bytes | None, spec_hash: str) -> list[tuple[Path, bytes]]:
+def _files(spec: Spec, out_dir: Path, mesh: Mesh, png: bytes | None,
+           threemf: Future | None) -> list[tuple[Path, bytes]]:
     """Every output file's path and bytes, all made before any is written."""
     files: list[tuple[Path, bytes]] = []
     if "stl" in spec.formats:
         files.append((out_dir / f"{spec.name}.stl",
                       export.stl_bytes(mesh, f"fabricate {__version__} {spec.name}")))
-    meta = {"Application": f"fabricate {__version__}", "spec_sha256": spec_hash}
-    thumb = preview.thumbnail(png) if png else None
-    if "3mf" in spec.formats:
-        if parts is not None:
-            # part colours are colour keys: the palette indexes them directly
-            data = export.threemf_parts_bytes([m for _, m in parts], [k for k, _ in parts],
-                                              spec.palette, spec.name, meta, thumb)
-        else:
-            data = export.threemf_bytes(mesh, spec.name, meta, tri_color, palette, thumb)
-        files.append((out_dir / f"{spec.name}.3mf", data))
+    if threemf is not None:
+        files.append((out_dir / f"{spec.name}.3mf", threemf.result()))
     if png:
         files.append((out_dir / f"{spec.name}.png", png))
     return files
+
+
+def _threemf(spec: Spec, mesh: Mesh, tri_color: np.ndarray, palette: list[tuple[int, int, int]],
+             parts: list[tuple[int, Mesh]] | None, png: bytes | None, spec_hash: str) -> bytes:
+    """The 3MF's bytes: the mesh with its triangle colours, or one part per colour."""
+    meta = {"Application": f"fabricate {__version__}", "spec_sha256": spec_hash}
+    thumb = preview.thumbnail(png) if png else None
+    if parts is not None:
+        # part colours are colour keys: the palette indexes them directly
+        return export.threemf_parts_bytes([m for _, m in parts], [k for k, _ in parts],
+                                          spec.palette, spec.name, meta, thumb)
+    return export.threemf_bytes(mesh, spec.name, meta, tri_color, palette, thumb)
 
 
 def fit_scale(seg: Segments, poly: Polygons, copies: int, size: float,

@@ -12,7 +12,7 @@ import io
 import numpy as np
 from PIL import Image
 
-from .mesh import Mesh, areas_normals
+from .mesh import Mesh, areas_normals, chunks
 
 BACKGROUND = (246, 246, 242)
 
@@ -42,14 +42,14 @@ def render(mesh: Mesh, face_rgb: np.ndarray, size: tuple[int, int] = (800, 600),
     rgb = np.empty((len(mesh.faces), 3), dtype=np.uint8)
     # a chunk of faces at a time: the per-face arrays of all of them at once were the
     # build's peak memory (flower n = 5: +224 MB for 613k faces)
-    for lo in range(0, len(mesh.faces), CHUNK):
-        part = mesh.faces[lo:lo + CHUNK]
-        _, n = areas_normals(np.take(mesh.vertices, part, axis=0))
+    for part in chunks(len(mesh.faces)):
+        faces = mesh.faces[part]
+        _, n = areas_normals(np.take(mesh.vertices, faces, axis=0))
         shade = 0.35 + 0.65 * np.clip(n @ light, 0.0, 1.0)
-        rgb[lo:lo + len(part)] = np.clip(face_rgb[lo:lo + len(part)].astype(np.float64)
-                                         * shade[:, None], 0, 255).astype(np.uint8)
+        rgb[part] = np.clip(face_rgb[part].astype(np.float64) * shade[:, None], 0,
+                            255).astype(np.uint8)
         facing = np.flatnonzero(n @ view < 0)
-        _draw(px, py, depth, part[facing], lo + facing, zbuf, nearest, w * ss, h * ss)
+        _draw(px, py, depth, faces[facing], part.start + facing, zbuf, nearest, w * ss, h * ss)
     pixels = np.empty((h * ss, w * ss, 3), dtype=np.uint8)
     pixels[:] = BACKGROUND
     hit = nearest >= 0
@@ -61,10 +61,8 @@ def render(mesh: Mesh, face_rgb: np.ndarray, size: tuple[int, int] = (800, 600),
     return buf.getvalue()
 
 
-# Pixels drawn per numpy pass (about 60 bytes each while drawn) ...
+# Pixels drawn per numpy pass (about 60 bytes each while drawn).
 PASS = 1 << 18
-# ... and faces per chunk (about 300 bytes each while drawn).
-CHUNK = 1 << 16
 
 
 def _buffers(w: int, h: int) -> tuple[np.ndarray, np.ndarray]:
@@ -82,9 +80,8 @@ def _rasterize(px: np.ndarray, py: np.ndarray, depth: np.ndarray, faces: np.ndar
     farther; faces : (f, 3) int64.
     """
     zbuf, nearest = _buffers(w, h)
-    for lo in range(0, len(faces), CHUNK):
-        part = faces[lo:lo + CHUNK]
-        _draw(px, py, depth, part, np.arange(lo, lo + len(part)), zbuf, nearest, w, h)
+    for part in chunks(len(faces)):
+        _draw(px, py, depth, faces[part], np.arange(part.start, part.stop), zbuf, nearest, w, h)
     return nearest.reshape(h, w).astype(np.int64)
 
 

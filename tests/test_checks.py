@@ -2,6 +2,7 @@ import numpy as np
 import trimesh
 
 from fabricate import checks
+from fabricate import mesh as mesh_module
 from fabricate.mesh import weld
 
 from conftest import mesh_from
@@ -156,5 +157,5 @@ def test_boxes_tested_in_parallel_find_every_crossing(monkeypatch):
 def test_enclosed_volume_summed_in_chunks_is_the_volume(monkeypatch):
     ball = trimesh.creation.icosphere(subdivisions=3, radius=7.0)
     ball.apply_translation((40.0, -3.0, 11.0))
-    monkeypatch.setattr(checks, "VOLUME_CHUNK", 97)  # 1280 faces in 14 chunks
+    monkeypatch.setattr(mesh_module, "CHUNK", 97)  # 1280 faces in 14 chunks
     assert abs(checks.enclosed_volume(mesh_of(ball)) - ball.volume) < 1e-9 * ball.volume

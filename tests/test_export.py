@@ -6,6 +6,7 @@ import pytest
 import trimesh
 
 from fabricate import export
+from fabricate import mesh as mesh_module
 from fabricate.mesh import Mesh
 
 
@@ -73,7 +74,7 @@ def test_stl_made_a_chunk_of_faces_at_a_time_is_the_same_file(monkeypatch):
     mesh = Mesh(np.asarray(ball.vertices, np.float64), np.asarray(ball.faces, np.int64),
                 np.full(len(ball.faces), -1, np.int64))
     whole = bytes(export.stl_bytes(mesh))
-    monkeypatch.setattr(export, "CHUNK", 97)  # 1280 faces in 14 chunks
+    monkeypatch.setattr(mesh_module, "CHUNK", 97)  # 1280 faces in 14 chunks
     assert bytes(export.stl_bytes(mesh)) == whole
     tm = trimesh.load(io.BytesIO(whole), file_type="stl")
     assert len(tm.faces) == 1280 and tm.is_watertight and tm.volume == pytest.approx(ball.volume)

@@ -5,6 +5,7 @@ import trimesh
 from PIL import Image
 
 from conftest import mesh_from
+from fabricate import mesh as mesh_module
 from fabricate import preview
 
 
@@ -64,5 +65,5 @@ def test_drawing_a_chunk_of_faces_at_a_time_gives_the_same_picture(monkeypatch):
     mesh = mesh_from(s.vertices, s.faces)
     rgb = np.random.default_rng(1).integers(0, 255, (len(s.faces), 3)).astype(np.uint8)
     whole = preview.render(mesh, rgb, size=(120, 90))
-    monkeypatch.setattr(preview, "CHUNK", 97)  # 5120 faces in 53 chunks
+    monkeypatch.setattr(mesh_module, "CHUNK", 97)  # 5120 faces in 53 chunks
     assert preview.render(mesh, rgb, size=(120, 90)) == whole
