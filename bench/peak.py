@@ -12,7 +12,16 @@ import sys
 import time
 
 WRAPPER = """
-import re, runpy, sys
+import os, re, runpy, sys
+
+real_exit = os._exit
+
+
+def _exit(code):  # fabricate's CLI skips the interpreter's teardown: come back here
+    raise SystemExit(code)
+
+
+os._exit = _exit
 code = 0
 try:
     if sys.argv[1] == "-m":
@@ -24,7 +33,9 @@ try:
 except SystemExit as exc:
     code = exc.code or 0
 print("PEAK_KB", re.search(r"VmHWM:\\s+(\\d+) kB", open("/proc/self/status").read()).group(1))
-sys.exit(code)
+sys.stdout.flush()
+sys.stderr.flush()
+real_exit(code if isinstance(code, int) else 1)  # every method without the teardown
 """
 
 

@@ -6,6 +6,7 @@ is not printable; 1 an internal error (a bug: the only case with a traceback).
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import traceback
@@ -229,8 +230,8 @@ def main() -> None:
     signal.signal(signal.SIGTERM, _terminate)
     try:
         app()
-    except SystemExit:
-        raise
+    except SystemExit as done:
+        _exit(done.code)
     except KeyboardInterrupt:
         typer.echo("interrupted; no partial files were left", err=True)
         sys.exit(130)
@@ -239,6 +240,17 @@ def main() -> None:
         typer.echo("fabricate hit an internal error (a bug). Please report it with the spec "
                    "and the traceback above.", err=True)
         sys.exit(1)
+
+
+def _exit(code: object) -> None:
+    """Exit as ``sys.exit(code)`` would, without the interpreter's teardown: every file
+    is written and closed by now, and unloading numpy, scipy and pymeshlab took 0.1 s
+    of every run."""
+    if isinstance(code, str):
+        print(code, file=sys.stderr)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code if isinstance(code, int) else 0 if code is None else 1)
 
 
 if __name__ == "__main__":

@@ -96,16 +96,12 @@ def test_stale_temporary_files_are_cleaned(tmp_path):
 
 # Runs the CLI and reports the process's own peak memory (VmHWM belongs to the
 # process image, unlike ru_maxrss, which a child inherits from a large parent).
+# The build runs in a child of its own, whose peak memory is the only child's.
 PEAK = """
-import re, runpy, sys
-sys.argv = ["fabricate"] + sys.argv[1:]
-try:
-    runpy.run_module("fabricate.cli", run_name="__main__")
-except SystemExit as exc:
-    code = exc.code
-hwm = re.search(r"VmHWM:\\s+(\\d+) kB", open("/proc/self/status").read()).group(1)
-print("PEAK_KB", hwm)
-sys.exit(code)
+import resource, subprocess, sys
+r = subprocess.run([sys.executable, "-m", "fabricate.cli"] + sys.argv[1:])
+print("PEAK_KB", resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
+sys.exit(r.returncode)
 """
 
 
