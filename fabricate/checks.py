@@ -11,7 +11,7 @@ import numpy as np
 import pymeshlab
 
 from .errors import GeometryError
-from .mesh import Mesh, chunks, compact
+from .mesh import Mesh, chunks, compact, row_max, row_min
 
 
 @dataclass(frozen=True)
@@ -255,9 +255,7 @@ def _boxes(mesh: Mesh, faces: np.ndarray, n: int) -> list[np.ndarray]:
     best = None
     for axis in range(3):
         x = np.take(mesh.vertices[:, axis].astype(np.float32), f)
-        # three columns compared, not min(axis=1): numpy reduces short rows slowly
-        lo = np.minimum(np.minimum(x[:, 0], x[:, 1]), x[:, 2])
-        hi = np.maximum(np.maximum(x[:, 0], x[:, 1]), x[:, 2])
+        lo, hi = row_min(x), row_max(x)
         extent = float(hi.max()) - float(lo.min())
         if best is None or extent > best[0]:
             best = (extent, lo, hi)
@@ -287,7 +285,7 @@ def _crossing_among(mesh: Mesh, faces: np.ndarray) -> np.ndarray:
 def _x_range(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
     """(f,) float64 lowest and (f,) highest x of every face."""
     x = np.take(mesh.vertices[:, 0], mesh.faces)
-    return x.min(axis=1), x.max(axis=1)
+    return row_min(x), row_max(x)
 
 
 def meeting_boxes(mesh: Mesh, faces: np.ndarray) -> np.ndarray:

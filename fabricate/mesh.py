@@ -157,6 +157,17 @@ def _stand_for(built: np.ndarray, motion: np.ndarray, sources: Sources, copies: 
 CHUNK = 1 << 16
 
 
+def row_min(a: np.ndarray) -> np.ndarray:
+    """(k,) the smallest of each row of (k, 3) ``a``: the columns compared, as numpy
+    reduces short rows (min(axis=1)) several times slower."""
+    return np.minimum(np.minimum(a[:, 0], a[:, 1]), a[:, 2])
+
+
+def row_max(a: np.ndarray) -> np.ndarray:
+    """(k,) the largest of each row of (k, 3) ``a`` (see :func:`row_min`)."""
+    return np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2])
+
+
 def chunks(n: int) -> Iterator[slice]:
     """Slices of ``n`` faces, CHUNK at a time."""
     size = CHUNK

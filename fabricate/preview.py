@@ -12,7 +12,7 @@ import io
 import numpy as np
 from PIL import Image
 
-from .mesh import Mesh, areas_normals, chunks
+from .mesh import Mesh, areas_normals, chunks, row_max, row_min
 
 BACKGROUND = (246, 246, 242)
 
@@ -97,8 +97,8 @@ def _draw(px: np.ndarray, py: np.ndarray, depth: np.ndarray, faces: np.ndarray,
     faces, most of them smaller than a pixel.
     """
     x, y, z = px[faces], py[faces], depth[faces]
-    top = np.maximum(np.ceil(y.min(axis=1) - 0.5), 0).astype(np.int64)
-    bottom = np.minimum(np.floor(y.max(axis=1) - 0.5), h - 1).astype(np.int64)
+    top = np.maximum(np.ceil(row_min(y) - 0.5), 0).astype(np.int64)
+    bottom = np.minimum(np.floor(row_max(y) - 0.5), h - 1).astype(np.int64)
     ex1, ey1 = x[:, 1] - x[:, 0], y[:, 1] - y[:, 0]
     ex2, ey2 = x[:, 2] - x[:, 0], y[:, 2] - y[:, 0]
     area2 = ex1 * ey2 - ex2 * ey1
@@ -115,7 +115,7 @@ def _draw(px: np.ndarray, py: np.ndarray, depth: np.ndarray, faces: np.ndarray,
         xa, ya = np.where(flip, x[:, j], x[:, i]), np.where(flip, y[:, j], y[:, i])
         xb, yb = np.where(flip, x[:, i], x[:, j]), np.where(flip, y[:, i], y[:, j])
         edges.append((xa, ya, xb - xa, yb - ya))
-    width = np.ceil(x.max(axis=1) - x.min(axis=1)) + 1.0
+    width = np.ceil(row_max(x) - row_min(x)) + 1.0
     load = np.cumsum((bottom - top + 1)[drawn] * width[drawn])  # pixels, at most
     cuts = np.searchsorted(load, np.arange(PASS, load[-1] if len(load) else 0, PASS))
     for part in np.split(drawn, cuts):
