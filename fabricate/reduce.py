@@ -268,22 +268,46 @@ def _containers(seg: Segments, rank: np.ndarray,
     for radius in np.unique(classes):
         sel = np.flatnonzero(classes == radius)
         reach = max(float(r.max()) - float(radius) + slack, 0.0) + spacing / 2.0
-        near = cKDTree(ends[sel]).sparse_distance_matrix(points, reach, output_type="ndarray")
-        keys.append((sel[near["i"]] % n) * n + owner[near["j"]])
-    pair = np.sort(np.concatenate(keys))  # sorting beats np.unique's hashing here (6 M keys: 0.4 s vs 2.7 s)
-    pair = pair[np.concatenate([[True], pair[1:] != pair[:-1]])]
+        # a chunk of end points at a time, each chunk's pairs made distinct before the
+        # next: all at once they were 800 MB (flower n = 7 at 0.2 mm), most of them the
+        # same pair met at several points of j's axis
+        for lo in range(0, len(sel), QUERY_CHUNK):
+            part = sel[lo:lo + QUERY_CHUNK]
+            near = cKDTree(ends[part]).sparse_distance_matrix(points, reach,
+                                                             output_type="ndarray")
+            keys.append(_distinct((part[near["i"]] % n) * n + owner[near["j"]]))
+            del near
+    pair = _distinct(np.concatenate(keys))
     i, j = pair // n, pair % n
+    del pair
     ok = (i != j) & (rank[j] < rank[i])
     i, j = i[ok], j[ok]
-    a, dj = seg.start[j], d[j]
-    dd = np.maximum(np.einsum("ij,ij->i", dj, dj), 1e-300)
-    far = np.zeros(len(i))
-    for p in (seg.start[i], seg.end[i]):
-        t = np.clip(np.einsum("ij,ij->i", p - a, dj) / dd, 0.0, 1.0)
-        far = np.maximum(far, np.linalg.norm(p - (a + t[:, None] * dj), axis=1))
-    gap = far + r[i] - r[j]
+    gap = np.empty(len(i))
+    # a chunk of pairs at a time: their (p, 3) temporaries were this stage's peak
+    for lo in range(0, len(i), PAIR_CHUNK):
+        ii, jj = i[lo:lo + PAIR_CHUNK], j[lo:lo + PAIR_CHUNK]
+        a, dj = seg.start[jj], d[jj]
+        dd = np.maximum(np.einsum("ij,ij->i", dj, dj), 1e-300)
+        far = np.zeros(len(ii))
+        for p in (seg.start[ii], seg.end[ii]):
+            t = np.clip(np.einsum("ij,ij->i", p - a, dj) / dd, 0.0, 1.0)
+            far = np.maximum(far, np.linalg.norm(p - (a + t[:, None] * dj), axis=1))
+        gap[lo:lo + PAIR_CHUNK] = far + r[ii] - r[jj]
     ok = gap <= slack
     return i[ok], j[ok], gap[ok]
+
+
+# End points per candidate query of _containers, and candidate pairs per chunk of its
+# distance test.
+QUERY_CHUNK = 1 << 16
+PAIR_CHUNK = 1 << 18
+
+
+def _distinct(keys: np.ndarray) -> np.ndarray:
+    """(k,) int64 sorted distinct ``keys``; sorting beats np.unique's hashing here (6 M
+    keys: 0.4 s against 2.7 s)."""
+    keys = np.sort(keys)
+    return keys[np.concatenate([[True], keys[1:] != keys[:-1]])]
 
 
 def _axis_points(seg: Segments, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:

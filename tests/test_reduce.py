@@ -223,3 +223,19 @@ def test_span_names_the_first_and_last_drawn_segment_of_each_kept_capsule():
                [[1, 0, 0], [1, 5, 0], [2, 0, 0], [3, 0, 0]])
     r = reduce.reduce(s, 0.02, exact=True)
     assert [tuple(x) for x in r.span.tolist()] == [(0, 3), (1, 1)]
+
+
+def test_candidate_pairs_found_a_chunk_at_a_time_are_all_of_them(monkeypatch):
+    # random twigs of mixed radii about a few thick stems: many containers per twig
+    rng = np.random.default_rng(7)
+    a = rng.uniform(-3, 3, (400, 3))
+    s = Segments(a, a + rng.normal(0, 0.6, (400, 3)), rng.choice([0.2, 0.5, 1.5], 400),
+                 np.zeros(400, np.int64), np.zeros(400, np.int64))
+    rank = reduce._rank(s)
+    whole = reduce._containers(s, rank, 0.3)
+    monkeypatch.setattr(reduce, "QUERY_CHUNK", 7)
+    monkeypatch.setattr(reduce, "PAIR_CHUNK", 5)
+    chunked = reduce._containers(s, rank, 0.3)
+    assert len(whole[0]) > 500
+    for w, c in zip(whole, chunked):
+        assert np.array_equal(w, c)
