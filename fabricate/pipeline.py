@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import hashlib
 import time
-from concurrent.futures import Future, ThreadPoolExecutor
 from collections.abc import Callable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -243,7 +243,8 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
             "polygons": len(poly) * spec.copies,
             "scale": scale,
             "capsules": len(reduced) * spec.copies,
-            "reduction": {"merged": plan_r.merged * spec.copies, "buried": plan_r.buried * spec.copies,
+            "reduction": {"merged": plan_r.merged * spec.copies,
+                          "buried": plan_r.buried * spec.copies,
                           "absorbed": plan_r.absorbed * spec.copies,
                           "facet_share": plan_r.facet_share},
             "shared": info["shared"],
@@ -251,10 +252,12 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
             "thickened": int(thin.sum()) * spec.copies,
             "triangles": verification.triangles,
             "volume_mm3": verification.volume_mm3,
-            **analysis.material(verification.volume_mm3, profile.density, profile.filament_diameter),
+            **analysis.material(verification.volume_mm3, profile.density,
+                                profile.filament_diameter),
             "bbox_mm": [float(x) for x in size],
-            "thinnest_strand_mm": {"drawn": thinnest_before,
-                                   "printed": float(2.0 * reduced.radius.min()) if len(reduced) else None},
+            "thinnest_strand_mm": {
+                "drawn": thinnest_before,
+                "printed": float(2.0 * reduced.radius.min()) if len(reduced) else None},
             "base": info["base"],
             "base_contact_mm2": contact,
             "orientation_deg": list(info["orientation"]),
