@@ -28,8 +28,9 @@ def steep(normal_z: np.ndarray, height: np.ndarray, max_overhang: float,
     return (normal_z < -math.sin(math.radians(max_overhang))) & (height > near_bed)
 
 
-def overhang(mesh: Mesh, max_overhang: float, near_bed: float) -> Overhang:
-    """Downward surface leaning more than ``max_overhang`` degrees from vertical, off the bed.
+def underside(mesh: Mesh, max_overhang: float, near_bed: float) -> tuple[Overhang, float]:
+    """Downward surface leaning more than ``max_overhang`` degrees from vertical, off the
+    bed, and the area in mm² of the faces lying flat on z = 0 (one pass over the faces).
 
     A face leans φ = asin(-n_z) from vertical; it needs support when φ > max_overhang.
     Faces centred within ``near_bed`` mm of z = 0 (the profile's nozzle diameter: the
@@ -37,18 +38,12 @@ def overhang(mesh: Mesh, max_overhang: float, near_bed: float) -> Overhang:
     needed when counted faces cover at least 0.5 % of the surface and 1 mm².
     """
     area, n = mesh.areas_normals()
-    zc = np.take(mesh.vertices[:, 2], mesh.faces).mean(axis=1)
-    over = float(area[steep(n[:, 2], zc, max_overhang, near_bed)].sum())
+    z = np.take(mesh.vertices[:, 2], mesh.faces)
+    over = float(area[steep(n[:, 2], z.mean(axis=1), max_overhang, near_bed)].sum())
     total = float(area.sum())
     pct = 100.0 * over / total if total > 0 else 0.0
-    return Overhang(over, pct, bool(pct >= 0.5 and over >= 1.0))
-
-
-def bed_contact_area(mesh: Mesh) -> float:
-    """Area in mm² of the faces lying flat on z = 0."""
-    area, n = mesh.areas_normals()
-    flat = np.all(np.take(mesh.vertices[:, 2], mesh.faces) < ON_BED, axis=1) & (n[:, 2] < -0.999)
-    return float(area[flat].sum())
+    flat = np.all(z < ON_BED, axis=1) & (n[:, 2] < -0.999)
+    return Overhang(over, pct, bool(pct >= 0.5 and over >= 1.0)), float(area[flat].sum())
 
 
 @dataclass(frozen=True)

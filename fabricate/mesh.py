@@ -58,18 +58,14 @@ class Mesh:
         """Lower and upper corner of the bounding box, (3,) float64 each."""
         return self.vertices.min(axis=0), self.vertices.max(axis=0)
 
-    def corner(self, k: int) -> np.ndarray:
-        """(f, 3) float64 the ``k``-th corner of every face."""
-        return np.take(self.vertices, self.faces[:, k], axis=0)
-
     def areas_normals(self) -> tuple[np.ndarray, np.ndarray]:
         """(f,) face areas in mm² and (f, 3) unit normals."""
         # a chunk of faces at a time: the corners and edges of all faces at once were
         # 300 MB at 2M faces
         area, unit = np.empty(len(self.faces)), np.empty((len(self.faces), 3))
         for part in chunks(len(self.faces)):
-            t = np.take(self.vertices, self.faces[part], axis=0)
-            area[part], unit[part] = _areas_normals(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+            area[part], unit[part] = areas_normals(np.take(self.vertices, self.faces[part],
+                                                           axis=0))
         return area, unit
 
 
@@ -170,19 +166,13 @@ def row_max(a: np.ndarray) -> np.ndarray:
 
 def chunks(n: int) -> Iterator[slice]:
     """Slices of ``n`` faces, CHUNK at a time."""
-    size = CHUNK
-    return (slice(lo, min(lo + size, n)) for lo in range(0, n, size))
+    return (slice(lo, min(lo + CHUNK, n)) for lo in range(0, n, CHUNK))
 
 
 def areas_normals(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Triangles (f, 3, 3) -> (f,) areas and (f, 3) unit normals (zero where degenerate)."""
     t = np.asarray(tri, dtype=np.float64)
-    return _areas_normals(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
-
-
-def _areas_normals(e1: np.ndarray, e2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    n = np.cross(e1, e2)
-    del e1, e2
+    n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
     length = np.sqrt(np.einsum("ij,ij->i", n, n))
     unit = np.divide(n, length[:, None], out=np.zeros_like(n), where=length[:, None] > 0)
     return length / 2.0, unit

@@ -231,8 +231,8 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         _threemf, spec, mesh, tri_color, palette, parts_3mf, png, spec_hash)
     try:
         with stage("analysis"):
-            over = analysis.overhang(mesh, profile.max_overhang, profile.nozzle_diameter)
-            contact = analysis.bed_contact_area(mesh)
+            over, contact = analysis.underside(mesh, profile.max_overhang,
+                                               profile.nozzle_diameter)
         rep: dict[str, Any] = {
             "name": spec.name,
             "fabricate": __version__,

@@ -65,7 +65,7 @@ def check(mesh: Mesh, profile: Profile) -> tuple[dict[str, Any], list[str]]:
     size = hi - lo
     # measure it as it would stand: lowest point on the bed
     placed = Mesh(mesh.vertices - np.array([0.0, 0.0, lo[2]]), mesh.faces, mesh.source)
-    over = analysis.overhang(placed, profile.max_overhang, profile.nozzle_diameter)
+    over, contact = analysis.underside(placed, profile.max_overhang, profile.nozzle_diameter)
     # Slicers print walls down to about half the extrusion width as thin beads (PrusaSlicer's
     # Arachne); thinner ones are dropped.
     limit = profile.min_feature / 2.0
@@ -96,7 +96,7 @@ def check(mesh: Mesh, profile: Profile) -> tuple[dict[str, Any], list[str]]:
         "fits_build_volume": bool(np.all(size <= bv)),
         "thinnest_wall_mm": thin.thinnest_mm if thin.thinnest_mm != float("inf") else None,
         "thin_area_mm2": thin.thin_area_mm2,
-        "base_contact_mm2": analysis.bed_contact_area(placed),
+        "base_contact_mm2": contact,
         "overhang_mm2": over.area_mm2,
         "overhang_percent": over.percent,
         "supports_needed": over.supports_needed,

@@ -94,9 +94,9 @@ def test_stale_temporary_files_are_cleaned(tmp_path):
     assert not stale.exists()
 
 
-# Runs the CLI and reports the process's own peak memory (VmHWM belongs to the
-# process image, unlike ru_maxrss, which a child inherits from a large parent).
-# The build runs in a child of its own, whose peak memory is the only child's.
+# Runs the CLI as the only child of a small Python process and reports its peak memory
+# (ru_maxrss; what a child inherits from its parent before exec, a few MB here, counts
+# too, which is why the build is not run from the large test process itself).
 PEAK = """
 import resource, subprocess, sys
 r = subprocess.run([sys.executable, "-m", "fabricate.cli"] + sys.argv[1:])
