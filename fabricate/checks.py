@@ -4,6 +4,7 @@ self-intersections (pymeshlab, an implementation independent of ours)."""
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -74,7 +75,8 @@ class Verification:
         return out
 
 
-def measure(mesh: Mesh, near: np.ndarray | None = None) -> Verification:
+def measure(mesh: Mesh, near: np.ndarray | None = None,
+            then: Callable[[Topology], object] | None = None) -> Verification:
     """Measure the topology, self-intersections and volume of ``mesh``.
 
     near : (k,) int64 face indices, optional
@@ -83,11 +85,25 @@ def measure(mesh: Mesh, near: np.ndarray | None = None) -> Verification:
         ``near`` holds every changed face and every face found crossing before: any
         other pair was measured free of crossings already, and a face can only cross
         one its box meets. Topology and volume are always measured on the whole mesh.
+    then : called with the topology once it is counted, while the crossing tests go on:
+        for work that should share the cores with them, but not add its memory to
+        the topology's (the build's peak).
     """
     if len(mesh.faces) == 0:
         return Verification(0, 0, 0, 0, 0, 0, 0.0, 0, 0, ())
-    topo = topology(mesh)
-    crossing = _crossing(mesh, near)
+    # the topology (numpy, one core) is counted while pymeshlab tests the boxes: it
+    # takes the first worker, the boxes the other and then both (flower n = 6: 1.4
+    # s of topology and 4.3 s of crossing tests one after the other)
+    def count() -> Topology:
+        topo = topology(mesh)
+        if then is not None:
+            then(topo)
+        return topo
+
+    with ThreadPoolExecutor(_workers()) as pool:
+        counted = pool.submit(count)
+        crossing = _crossing(mesh, near, pool)
+        topo = counted.result()
     closed = topo.boundary_edges == 0 and topo.non_manifold_edges == 0
     return Verification(
         triangles=len(mesh.faces),
@@ -229,17 +245,21 @@ PARALLEL_FACES = 100_000
 BOXES_PER_WORKER = 8
 
 
-def _crossing(mesh: Mesh, near: np.ndarray | None) -> np.ndarray:
-    """(c,) int64 sorted faces that cross another (all faces, or ``near``'s region)."""
+def _workers() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+
+
+def _crossing(mesh: Mesh, near: np.ndarray | None, pool: ThreadPoolExecutor) -> np.ndarray:
+    """(c,) int64 sorted faces that cross another (all faces, or ``near``'s region),
+    tested on ``pool``'s threads where the mesh is large."""
     if near is not None:
         return _crossing_among(mesh, meeting_boxes(mesh, np.asarray(near, dtype=np.int64)))
-    workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+    workers = _workers()
     if workers < 2 or len(mesh.faces) < PARALLEL_FACES:
         return _crossing_among(mesh, np.arange(len(mesh.faces)))
     # pymeshlab lets go of the GIL, so boxes are tested in parallel
     boxes = _boxes(mesh, np.arange(len(mesh.faces)), BOXES_PER_WORKER * workers)
-    with ThreadPoolExecutor(workers) as pool:
-        found = list(pool.map(lambda box: _crossing_among(mesh, box), boxes))
+    found = list(pool.map(lambda box: _crossing_among(mesh, box), boxes))
     return np.unique(np.concatenate(found))
 
 

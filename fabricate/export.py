@@ -71,7 +71,7 @@ _STL_RECORD = np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
 def threemf_bytes(mesh: Mesh, title: str, metadata: dict[str, str],
                   colors: np.ndarray | None = None,
                   palette: Sequence[tuple[int, int, int]] = (),
-                  thumbnail: bytes | None = None) -> bytes:
+                  thumbnail: bytes | None = None) -> bytearray:
     """A 3MF package with one mesh object, unit millimetre, and ``metadata`` in the model.
 
     ``colors`` (f,) int64 indexes ``palette`` per triangle (core-spec base materials
@@ -84,7 +84,7 @@ def threemf_bytes(mesh: Mesh, title: str, metadata: dict[str, str],
 
 def threemf_parts_bytes(parts: Sequence[Mesh], part_colors: Sequence[int],
                         palette: Sequence[tuple[int, int, int]], title: str,
-                        metadata: dict[str, str], thumbnail: bytes | None = None) -> bytes:
+                        metadata: dict[str, str], thumbnail: bytes | None = None) -> bytearray:
     """A 3MF whose one object is made of ``parts``, one closed mesh per colour.
 
     Each part is its own mesh object with its colour; a components object holds
@@ -97,7 +97,7 @@ def threemf_parts_bytes(parts: Sequence[Mesh], part_colors: Sequence[int],
 
 def _package(meshes: Sequence[Mesh], colors: Sequence[np.ndarray | None],
              palette: Sequence[tuple[int, int, int]], title: str, metadata: dict[str, str],
-             thumbnail: bytes | None, combine: bool) -> bytes:
+             thumbnail: bytes | None, combine: bool) -> bytearray:
     wrapper = lib3mf.get_wrapper()
     lib = wrapper.lib
     model = wrapper.CreateModel()
@@ -165,10 +165,14 @@ def _package(meshes: Sequence[Mesh], colors: Sequence[np.ndarray | None],
     empty = (ctypes.c_uint8 * 0)()
     wrapper.checkError(writer, lib.lib3mf_writer_writetobuffer(
         writer._handle, ctypes.c_uint64(0), needed, empty))
-    buf = (ctypes.c_uint8 * needed.value)()
+    # straight into the bytes returned (at 2M triangles the package is 37 MB, and
+    # lib3mf's own copy lives until the writer goes)
+    data = bytearray(needed.value)
+    view = (ctypes.c_uint8 * len(data)).from_buffer(data)
     wrapper.checkError(writer, lib.lib3mf_writer_writetobuffer(
-        writer._handle, ctypes.c_uint64(needed.value), needed, buf))
-    return bytes(buf)
+        writer._handle, ctypes.c_uint64(len(data)), needed, view))
+    del view
+    return data
 
 
 METADATA_NAMESPACE = "urn:fabricate:3mf:metadata"

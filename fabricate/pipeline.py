@@ -194,42 +194,42 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
                  max_overhang=profile.max_overhang, near_bed=profile.nozzle_diameter,
                  cut=min(profile.layer_height, profile.min_feature / 2.0),
                  plinth_height=max(2.0, 10 * profile.layer_height), overlap=profile.min_feature)
-    with stage("union"):
-        _, mesh, verification, attempts, info = _solidify_verified(
-            reduced, plan_r.sides, poly, spec.copies, tol, PLATE_FEATURES * 2.0 * tol.min_radius,
-            plan, keep_solid=multi_material, shared=shared)
-    size = mesh.bounds()[1] - mesh.bounds()[0]
-    finish.check_fits(size, tol.build_volume, profile.name)
-    with stage("color"):
-        keys = colors.part_keys(reduced, poly, spec.color_by, info["plate_owner"])
-        tri_color, color_keys, _ = colors.compact(colors.triangle_keys(mesh, keys, spec.color_by))
-        palette = [spec.palette[int(k) % len(spec.palette)] for k in color_keys]
-        parts_3mf = None
-        merged = 0
-        if multi_material:
-            found, merged = materials.regions(
-                info["parts"], keys, spec.color_by, spec.copies, info["exact_solid"],
-                info["ops"], profile.filaments)
-            # not collapsed: parts must meet exactly where they touch, and each
-            # would be collapsed on its own
-            parts_3mf = [(k, from_manifold(r, collapse=False)) for k, r in found]
-            for k, part in parts_3mf:
-                pv = checks.measure(part)
-                if not (pv.sound and pv.volume_mm3 > 0):
-                    raise GeometryError(f"the region of colour {k + 1} is not a closed volume: "
-                                        + "; ".join(pv.problems()))
-    png = None
-    if preview_png:
-        with stage("preview"):
-            rgb = np.asarray(palette, dtype=np.uint8)[tri_color]
-            png = preview.render(mesh, rgb)
+    # the colours, preview and 3MF are made on a thread of their own, from the whole
+    # as soon as it is placed: while its checks run (see _Products)
     spec_hash = hashlib.sha256(spec.source.encode("utf-8")).hexdigest()
-    # lib3mf lets go of the GIL: the 3MF is written while the analysis and the STL
-    # are made, on the other core
-    pool = ThreadPoolExecutor(1) if out_dir is not None and "3mf" in spec.formats else None
-    threemf = None if pool is None else pool.submit(
-        _threemf, spec, mesh, tri_color, palette, parts_3mf, png, spec_hash)
+    pool = ThreadPoolExecutor(1)
+    products = _Products(pool, spec, spec_hash, reduced, poly, preview_png,
+                         out_dir is not None and "3mf" in spec.formats)
     try:
+        with stage("union"):
+            _, mesh, verification, attempts, info = _solidify_verified(
+                reduced, plan_r.sides, poly, spec.copies, tol, PLATE_FEATURES * 2.0 * tol.min_radius,
+                plan, keep_solid=multi_material, shared=shared,
+                ahead=None if multi_material else products.start)
+        size = mesh.bounds()[1] - mesh.bounds()[0]
+        finish.check_fits(size, tol.build_volume, profile.name)
+        with stage("color"):
+            parts_3mf = None
+            merged = 0
+            if multi_material:
+                keys = colors.part_keys(reduced, poly, spec.color_by, info["plate_owner"])
+                found, merged = materials.regions(
+                    info["parts"], keys, spec.color_by, spec.copies, info["exact_solid"],
+                    info["ops"], profile.filaments)
+                # not collapsed: parts must meet exactly where they touch, and each
+                # would be collapsed on its own
+                parts_3mf = [(k, from_manifold(r, collapse=False)) for k, r in found]
+                for k, part in parts_3mf:
+                    pv = checks.measure(part)
+                    if not (pv.sound and pv.volume_mm3 > 0):
+                        raise GeometryError(f"the region of colour {k + 1} is not a closed "
+                                            "volume: " + "; ".join(pv.problems()))
+            made = products.of(mesh, info["plate_owner"], parts_3mf)
+            tri_color, color_keys, palette = made.colours.result()
+        png = None
+        if preview_png:
+            with stage("preview"):
+                png = made.png.result()
         with stage("analysis"):
             over, contact = analysis.underside(mesh, profile.max_overhang,
                                                profile.nozzle_diameter)
@@ -284,7 +284,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         if out_dir is not None:
             with stage("export"):
                 export.remove_stale_parts(out_dir, spec.name)
-                files = _files(spec, out_dir, mesh, png, threemf)
+                files = _files(spec, out_dir, mesh, png, made.threemf)
                 for path, data in files:
                     export.atomic_write(path, data)
                     outputs.append(path)
@@ -296,18 +296,90 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
             outputs.append(path)
         return Built(mesh, rep, tuple(outputs), png)
     finally:
-        if pool is not None:
-            pool.shutdown(wait=True)
+        products.drop()
+        pool.shutdown(wait=True)
+
+
+@dataclass(frozen=True)
+class _Made:
+    colours: Future  # (tri_color (f,) int64, colour keys (k,) int64, palette [(r, g, b)])
+    png: Future  # bytes, or None without a preview
+    threemf: Future  # bytes, or None without a 3MF
+
+
+class _Products:
+    """The colours, preview and 3MF of a mesh, made on ``pool``'s one thread.
+
+    Started with the whole as soon as it is placed and its topology counted
+    (:meth:`start`), they are made while its crossing tests run: those leave part
+    of two cores idle, and numpy and lib3mf let go of the GIL (flower n = 6: 0.7 s
+    of preview and 2.7 s of 3MF, otherwise after the checks). :meth:`of` gives those of the mesh built, starting them again where
+    mending or a re-roll changed the mesh; work for a mesh left behind stops at its
+    next step.
+    """
+
+    def __init__(self, pool: ThreadPoolExecutor, spec: Spec, spec_hash: str,
+                 seg: Segments, poly: Polygons, png: bool, threemf: bool) -> None:
+        self._pool, self._spec, self._hash = pool, spec, spec_hash
+        self._seg, self._poly, self._png, self._threemf = seg, poly, png, threemf
+        self._mesh: Mesh | None = None
+        self._made: _Made | None = None
+
+    def start(self, mesh: Mesh | None, plate_owner: np.ndarray,
+              parts: list[tuple[int, Mesh]] | None = None) -> None:
+        """Make the products of ``mesh`` (``plate_owner``: see solids.plates; ``parts``:
+        the multi-material 3MF's, or None); None: stop making those started last."""
+        self._mesh = mesh
+        self._made = made = None if mesh is None else _Made(Future(), Future(), Future())
+        if mesh is not None:
+            self._pool.submit(self._make, mesh, plate_owner, parts, made)
+
+    def of(self, mesh: Mesh, plate_owner: np.ndarray,
+           parts: list[tuple[int, Mesh]] | None = None) -> _Made:
+        if self._mesh is not mesh or self._made is None:
+            self.start(mesh, plate_owner, parts)
+        assert self._made is not None
+        return self._made
+
+    def drop(self) -> None:
+        """Make nothing more (the build is done or failed)."""
+        self._mesh = self._made = None
+
+    def _make(self, mesh: Mesh, plate_owner: np.ndarray,
+              parts: list[tuple[int, Mesh]] | None, made: _Made) -> None:
+        spec = self._spec
+        try:
+            if self._mesh is not mesh:
+                return
+            keys = colors.part_keys(self._seg, self._poly, spec.color_by, plate_owner)
+            tri_color, color_keys, _ = colors.compact(
+                colors.triangle_keys(mesh, keys, spec.color_by))
+            palette = [spec.palette[int(k) % len(spec.palette)] for k in color_keys]
+            made.colours.set_result((tri_color, color_keys, palette))
+            if self._mesh is not mesh:
+                return
+            png = None
+            if self._png:
+                png = preview.render(mesh, np.asarray(palette, dtype=np.uint8)[tri_color])
+            made.png.set_result(png)
+            if self._mesh is not mesh:
+                return
+            made.threemf.set_result(_threemf(spec, mesh, tri_color, palette, parts, png,
+                                             self._hash) if self._threemf else None)
+        except BaseException as e:  # raised where the build asks for the product
+            for f in (made.colours, made.png, made.threemf):
+                if not f.done():
+                    f.set_exception(e)
 
 
 def _files(spec: Spec, out_dir: Path, mesh: Mesh, png: bytes | None,
-           threemf: Future | None) -> list[tuple[Path, bytes]]:
+           threemf: Future) -> list[tuple[Path, bytes]]:
     """Every output file's path and bytes, all made before any is written."""
     files: list[tuple[Path, bytes]] = []
     if "stl" in spec.formats:
         files.append((out_dir / f"{spec.name}.stl",
                       export.stl_bytes(mesh, f"fabricate {__version__} {spec.name}")))
-    if threemf is not None:
+    if "3mf" in spec.formats:
         files.append((out_dir / f"{spec.name}.3mf", threemf.result()))
     if png:
         files.append((out_dir / f"{spec.name}.png", png))
@@ -315,7 +387,7 @@ def _files(spec: Spec, out_dir: Path, mesh: Mesh, png: bytes | None,
 
 
 def _threemf(spec: Spec, mesh: Mesh, tri_color: np.ndarray, palette: list[tuple[int, int, int]],
-             parts: list[tuple[int, Mesh]] | None, png: bytes | None, spec_hash: str) -> bytes:
+             parts: list[tuple[int, Mesh]] | None, png: bytes | None, spec_hash: str) -> bytearray:
     """The 3MF's bytes: the mesh with its triangle colours, or one part per colour."""
     meta = {"Application": f"fabricate {__version__}", "spec_sha256": spec_hash}
     thumb = preview.thumbnail(png) if png else None
@@ -424,7 +496,8 @@ def _finish(exact, plan: _Plan, build_volume,
 
 def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies: int,
                        tol: Tolerances, thickness: float, plan: _Plan, keep_solid: bool = True,
-                       shared: instances.Shared | None = None):
+                       shared: instances.Shared | None = None,
+                       ahead: Callable[[Mesh | None, np.ndarray], None] | None = None):
     """Union, finish (islands, orientation, base), place and verify; mend what
     rounding left (:func:`_mend`), re-roll the capsules of defects that stay.
 
@@ -435,6 +508,9 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
     (:func:`union.shared`) for the first SHARED_ATTEMPTS attempts, re-rolled the
     same way (a capsule turns in every copy at once); the ones after union every
     capsule, as a re-roll cannot part two copies' coplanar facets.
+    ``ahead`` is called with each placed whole while it is checked (None once it
+    is known not to be the one built; see :func:`_mend`), and the plates' polygons
+    (see :class:`_Products`).
     Returns (manifold or None without ``keep_solid``, mesh, verification, attempts,
     info).
     """
@@ -442,6 +518,13 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
     roll = rng.uniform(0.0, 2.0 * np.pi, len(seg))
     plate_parts, plate_owner = solids.plates(poly, thickness)
     plate_owner = np.asarray(plate_owner, dtype=np.int64)
+    # Products are made ahead only of copies of a section checked and mended on its
+    # own: those wholes come out clean (the flower n = 5..7 and the seed tree mend
+    # nothing there). Without symmetry the whole's check is the union's first,
+    # where mending is common (1.24a, 1.25, 2.8), and work made ahead in vain slowed
+    # the checks it shared the cores with (1.24a n = 6 4.9 -> 5.3-5.5 s).
+    on_whole = None if ahead is None or copies == 1 else (
+        lambda mesh: ahead(mesh, plate_owner))
     # where the copies meet, for builds whose finish needs no whole solid (plates
     # are not capsules, multi-material parts and orientation need the whole)
     rho = union.core_radius(seg, copies) if not (len(poly) or keep_solid or plan.orient) \
@@ -453,33 +536,27 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
         id_to_source = {p.original_id(): int(i) for i, p in zip(built, parts)}
         for k, p in enumerate(plate_parts):
             id_to_source[p.original_id()] = len(seg) + k
-        if shared is None:
-            exact = union.section(parts + plate_parts)
-            sources = Sources(id_to_source)
-        else:
-            exact = union.shared(shared, dict(zip(built.tolist(), parts)), plate_parts)
-            sources = Sources(id_to_source, seg)  # copies named from their motions
+        # copies named from their motions where sub-structures are shared
+        sources = Sources(id_to_source) if shared is None else Sources(id_to_source, seg)
+        exact, cut = _section(parts, plate_parts, shared, copies, plan)
         bad_mesh, bad = None, None
-        cut = None
         if copies > 1:
-            # a flat base is cut here, before the checks: the section checked is the
-            # one placed, and one sliver collapse serves the union and the cut
-            cut = _section_trim(exact, copies, plan)
-            if cut is not None:
-                exact = exact.trim_by_plane((0.0, 0.0, 1.0), cut)
-            # once, on the section: its rotated copies gained no slivers in the
-            # whole (measured on the flower n = 6: 30 crossing faces either way)
-            exact = collapse_slivers(exact)
             # A section whose defects mend in place goes on: the whole is mended
             # the same way (its unrotated copy is this very mesh). One that does not
             # is re-rolled here, at a fraction of the cost of the whole.
             sm, sv, _ = _mend(from_manifold(exact, sources, collapse=False), tol)
-            heap.release()
             if not sv.clean:
                 bad_mesh, bad = sm, sv
+            del sm
+            heap.release()
+        # the section's solid is handed on, not kept here: placed, it is freed before
+        # the whole is checked (about 450 bytes a triangle; flower n = 7 160 MB). A
+        # fallback or a re-roll makes it again.
+        section = _Once(exact, lambda: _section(parts, plate_parts, shared, copies, plan)[0])
+        del exact
         if bad is None:
-            solid, info, mesh, v = _whole(exact, copies, plan, tol, sources, cut, keep_solid,
-                                          rho)
+            solid, info, mesh, v = _whole(section, copies, plan, tol, sources, cut, keep_solid,
+                                          rho, on_whole)
             if v.ok:
                 # for materials.regions, which runs (multi-material) only unshared,
                 # where these are every capsule
@@ -502,16 +579,50 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
         if stuck:
             break
         if shared is not None:  # a copy turns with the capsule it was built from
-            involved = np.unique(built_behind(exact, sources)[involved])
+            involved = np.unique(built_behind(section(), sources)[involved])
         roll = roll.copy()
         roll[involved] = rng.uniform(0.0, 2.0 * np.pi, len(involved))
     assert last is not None
     raise GeometryError("the union is not a clean solid: " + "; ".join(last.problems()))
 
 
-def _whole(one, copies: int, plan: _Plan, tol: Tolerances, sources: Sources,
-           cut: float | None = None, keep_solid: bool = True, core_radius: float = 0.0):
-    """Rotate ``one`` section into place, finish, and verify the mesh as written,
+class _Once:
+    """``value`` handed over once, then made again by ``make()``: whoever takes it
+    holds the only reference."""
+
+    def __init__(self, value: Any, make: Callable[[], Any]) -> None:
+        self._value, self._make = [value], make
+
+    def __call__(self) -> Any:
+        return self._value.pop() if self._value else self._make()
+
+
+def _section(parts: list, plate_parts: list, shared: instances.Shared | None, copies: int,
+             plan: _Plan) -> tuple[Any, float | None]:
+    """The union of one section (of ``parts`` and ``plate_parts``, or of the shared
+    sub-structures), cut flat where its base will be and its slivers collapsed;
+    and the height of the cut (:func:`_section_trim`), or None."""
+    if shared is None:
+        exact = union.section(parts + plate_parts)
+    else:
+        exact = union.shared(shared, dict(zip(shared.build.tolist(), parts)), plate_parts)
+    cut = None
+    if copies > 1:
+        # a flat base is cut here, before the checks: the section checked is the
+        # one placed, and one sliver collapse serves the union and the cut
+        cut = _section_trim(exact, copies, plan)
+        if cut is not None:
+            exact = exact.trim_by_plane((0.0, 0.0, 1.0), cut)
+        # once, on the section: its rotated copies gained no slivers in the
+        # whole (measured on the flower n = 6: 30 crossing faces either way)
+        exact = collapse_slivers(exact)
+    return exact, cut
+
+
+def _whole(section: Callable[[], Any], copies: int, plan: _Plan, tol: Tolerances,
+           sources: Sources, cut: float | None = None, keep_solid: bool = True,
+           core_radius: float = 0.0, ahead: Callable[[Mesh | None], None] | None = None):
+    """Rotate the ``section()`` into place, finish, and verify the mesh as written,
     mending what rounding left in place. ``cut``: the height the section was cut
     flat at (:func:`_section_trim`), or None. Returns (manifold, info, mesh, verification);
     without ``keep_solid`` the manifold (and ``info["exact_solid"]``) is None, freed
@@ -521,26 +632,28 @@ def _whole(one, copies: int, plan: _Plan, tol: Tolerances, sources: Sources,
     base is known without the whole.
     """
     if core_radius > 0 and (cut is not None or plan.base == "none"):
-        placed = _placed(one, copies, core_radius, cut, tol, sources)
+        placed = _placed(section(), copies, core_radius, cut, tol, sources, ahead)
         if placed is not None:
             return placed
-    solid, info = _finish(union.around(one, copies), plan, tol.build_volume, trimmed=cut)
+    solid, info = _finish(union.around(section(), copies), plan, tol.build_volume,
+                          trimmed=cut)
     mesh = from_manifold(solid, sources, copies, finish.motion(info["ops"]),
                          collapse=copies == 1)
     if not keep_solid:
         solid = info["exact_solid"] = None
     heap.release()
-    mesh, v, info["mended_faces"] = _mend(mesh, tol)
+    mesh, v, info["mended_faces"] = _mend(mesh, tol, ahead)
     return solid, info, mesh, v
 
 
 def _placed(one, copies: int, radius: float, cut: float | None, tol: Tolerances,
-            sources: Sources):
+            sources: Sources, ahead: Callable[[Mesh | None], None] | None = None):
     """:func:`_whole` for copies that meet only within ``radius`` of the axis: their
     core unioned, their outer parts placed against it (union.core, mesh.from_pieces),
     lifted onto the bed and centred as :func:`_finish` would. None unless the mesh
     verifies as one clean body: the whole's union then decides (islands, defects)."""
     core, outer, cut_id = union.core(one, copies, radius)
+    del one  # the caller keeps no other reference: freed before the checks
     moves: list[tuple] = [("trim", cut)] if cut is not None else []
 
     def place(lo: np.ndarray, hi: np.ndarray) -> tuple:
@@ -554,16 +667,26 @@ def _placed(one, copies: int, radius: float, cut: float | None, tol: Tolerances,
         "base": "flat" if cut is not None else "none", "orientation": (0, 0), "dropped": 0,
         "dropped_volume": 0.0, "ops": moves, "exact_solid": None,
         "core_radius": radius}
-    mesh, v, info["mended_faces"] = _mend(mesh, tol)
+    mesh, v, info["mended_faces"] = _mend(mesh, tol, ahead)
     return (None, info, mesh, v) if v.ok else None
 
 
-def _mend(mesh: Mesh, tol: Tolerances) -> tuple[Mesh, checks.Verification, int]:
+def _mend(mesh: Mesh, tol: Tolerances,
+          ahead: Callable[[Mesh | None], None] | None = None
+          ) -> tuple[Mesh, checks.Verification, int]:
     """Measure ``mesh`` and mend what rounding to the grid left (fins, pinches, folds)
     in place, far cheaper than another union: vertices merged within MEND_RADII,
     each step kept only if it leaves fewer defects and no opening. Returns the mesh,
-    its verification and how many defects went."""
-    v = checks.measure(mesh)
+    its verification and how many defects went. ``ahead`` is called with ``mesh``
+    while it is measured, once its topology is counted and found clean, and with
+    None once it is known to need mending: it will not be the mesh returned."""
+    def counted(topo: checks.Topology) -> None:
+        if ahead is not None and not len(topo.bad_faces):
+            ahead(mesh)
+
+    v = checks.measure(mesh, then=counted)
+    if ahead is not None and not v.clean:
+        ahead(None)
     mended = 0
     for share in MEND_RADII:
         if v.clean or v.boundary_edges or not v.bad_faces:

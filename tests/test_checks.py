@@ -150,8 +150,9 @@ def test_boxes_tested_in_parallel_find_every_crossing(monkeypatch):
     monkeypatch.setattr(checks.os, "sched_getaffinity", lambda _: {0, 1}, raising=False)
     one = checks._crossing_among(mesh, np.arange(len(mesh.faces)))
     monkeypatch.setattr(checks, "PARALLEL_FACES", 10)
-    split = checks._crossing(mesh, None)
-    assert len(one) > 1000 and np.array_equal(split, one)
+    v = checks.measure(mesh)  # boxes on two threads, the topology counted alongside
+    assert len(one) > 1000 and np.array_equal(np.asarray(v.bad_faces), one)
+    assert v.self_intersecting_faces == len(one) and v.bodies == 12 and v.watertight
 
 
 def test_enclosed_volume_summed_in_chunks_is_the_volume(monkeypatch):

@@ -8,7 +8,7 @@ from fabricate import pipeline, profiles, spec, union
 from fabricate.errors import SpecError
 from fabricate.mesh import GRID
 
-from conftest import MINIMAL, paper_flower
+from conftest import MINIMAL, ROOT, paper_flower
 
 MK4 = profiles.load("prusa-mk4")
 
@@ -175,3 +175,33 @@ def test_sections_are_cut_only_where_the_base_is_known_flat():
     for other in ({"orient": True}, {"base": "plinth"}, {"base": "none"}):
         assert pipeline._section_trim(flat, 6, replace(plan, **other)) is None
     assert pipeline._section_trim(tall, 6, replace(plan, base="flat")) == pytest.approx(0.2)
+
+
+def test_products_made_ahead_are_those_of_the_mesh_built(tmp_path, monkeypatch):
+    # The colours, preview and 3MF of a symmetric whole are made while it is checked;
+    # where mending hands back another mesh (here the same faces in reverse order),
+    # what was made ahead must give way to the products of the mesh returned.
+    from test_export import read_3mf_strict
+
+    mend = pipeline._mend
+    started = []
+
+    def remade(mesh, tol, ahead=None):
+        spy = None if ahead is None else (lambda m: (started.append(m), ahead(m)))
+        m, v, n = mend(mesh, tol, spy)
+        if ahead is None:
+            return m, v, n
+        return replace(m, faces=m.faces[::-1].copy(), source=m.source[::-1].copy(),
+                       section=m.section[::-1].copy()), v, n
+
+    monkeypatch.setattr(pipeline, "_mend", remade)
+    s = spec.loads('name = "f"\n' + paper_flower(3, 30.0, 0.8, copies=6))
+    built = pipeline.build(s, MK4, tmp_path)
+    assert len(started) == 1 and started[0] is not built.mesh  # made ahead, in vain
+    model, warnings = read_3mf_strict((tmp_path / "f.3mf").read_bytes(), tmp_path)
+    objs = model.GetMeshObjects()
+    assert objs.MoveNext() and warnings == []
+    obj = objs.GetCurrentMeshObject()
+    assert obj.GetTriangleCount() == len(built.mesh.faces)
+    for k in (0, 1, len(built.mesh.faces) - 1):
+        assert list(obj.GetTriangle(k).Indices) == built.mesh.faces[k].tolist()
