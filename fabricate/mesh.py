@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-import itertools
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 
 import manifold3d as m3d
@@ -96,9 +95,8 @@ def built_behind(solid: m3d.Manifold, sources: Sources) -> np.ndarray:
     """(n,) int64 for each kept capsule the built one its triangles in ``solid`` (a
     section, not moved since its union) were copied from; itself where it was built
     or left no triangle. A re-roll turns a copy by turning what it was copied from."""
-    mm = solid.to_mesh64()
-    built = _run_sources(np.asarray(mm.run_original_id, dtype=np.int64), sources)
-    motion = np.asarray(mm.run_transform, dtype=np.float64).reshape(-1, 4, 3)
+    run_ids, _, motion = _runs(solid.to_mesh64())
+    built = _run_sources(run_ids, sources)
     cap = (built >= 0) & (built < len(sources.kept))
     stands, _ = _stand_for(built[cap], motion[cap], sources, 1, None)
     canon = np.arange(len(sources.kept), dtype=np.int64)
@@ -202,23 +200,37 @@ def from_manifold(solid: m3d.Manifold, sources: Sources | None = None, copies: i
     return weld(_snap(v), faces, source, section)
 
 
-def from_pieces(core: m3d.Manifold, outers: Iterable[m3d.Manifold], copies: int, cut_id: int,
+def from_pieces(core: m3d.Manifold, outer: m3d.Manifold, turns: np.ndarray, cut_id: int,
                 sources: Sources,
                 place: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> Mesh:
-    """The mesh of ``core`` with the ``copies`` rotated ``outers`` placed against it
-    (union.core, union.turned), moved by ``place(lo, hi)`` (3,) for its bounding box
-    (lo, hi): what :func:`from_manifold` gives for the union of the whole, without
-    the union. The faces both carry on the cut (``cut_id``) are left out; the cut's
-    vertices are the same in both, as the same rotations made them, and weld the
-    pieces into one surface (where they do not, the mesh is left open and its checks
-    say so). ``outers`` is read one at a time: manifold3d keeps each evaluated copy
-    (about 450 bytes a triangle) as long as its Manifold lives.
+    """The mesh of ``core`` with ``outer`` turned by each of ``turns`` (copies, 3, 3)
+    placed against it (union.core, union.turns), moved by ``place(lo, hi)`` (3,) for
+    its bounding box (lo, hi): what :func:`from_manifold` gives for the union of the
+    whole, without the union. The faces both carry on the cut (``cut_id``) are left
+    out; the cut's vertices are the same in both, as the same rotations made them,
+    and weld the pieces into one surface (where they do not, the mesh is left open
+    and its checks say so).
+
+    The copies are turned here, in numpy, as manifold3d turns them (union.turns):
+    its rotated copies cost a transform and a mesh each (flower n = 6: 0.4 s of
+    from_pieces' 1.1), for the same positions to the bit.
     """
+    copies = len(turns)
     verts, faces, source, section, seam = [], [], [], [], []
     offset = 0
-    for part in itertools.chain([core], outers):
-        v, f, ids, src, sec = _arrays(part.to_mesh64(), sources, copies, None)
-        del part
+
+    def pieces() -> Iterator[tuple]:
+        yield _arrays(core.to_mesh64(), sources, copies, None)
+        mm = outer.to_mesh64()
+        v, f = _geometry(mm)
+        run_ids, per_run, motion = _runs(mm)
+        del mm
+        ids = np.repeat(run_ids, per_run)
+        for turn in turns:
+            src, sec = _run_meta(run_ids, motion @ turn.T, sources, copies, None)
+            yield turned_points(v, turn), f, ids, np.repeat(src, per_run), np.repeat(sec, per_run)
+
+    for v, f, ids, src, sec in pieces():
         keep = ids != cut_id
         verts.append(v)
         faces.append(f[keep] + offset)
@@ -240,6 +252,15 @@ def from_pieces(core: m3d.Manifold, outers: Iterable[m3d.Manifold], copies: int,
     del source, section
     f, src, sec = _split_t_junctions(f, src, sec, snapped, np.unique(first[np.concatenate(seam)]))
     return _compacted(snapped, f, src, sec)
+
+
+def turned_points(v: np.ndarray, turn: np.ndarray) -> np.ndarray:
+    """(n, 3) float64 points ``v`` (n, 3) turned by ``turn`` (3, 3), in manifold3d's
+    order of operations (x c0 + y c1 + z c2 + a translation of 0): where ``turn`` is
+    one of its rotations (union.turns), the positions it gives, to the bit."""
+    out = v[:, 0:1] * turn[:, 0] + v[:, 1:2] * turn[:, 1] + v[:, 2:3] * turn[:, 2]
+    out += 0.0
+    return out
 
 
 # A vertex this close (mm) to an open edge of the seam lies on it (each end of the
@@ -305,14 +326,34 @@ def _arrays(mm, sources: Sources | None, copies: int,
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(v, 3) float64 positions, (f, 3) int64 faces, and (f,) int64 original ID,
     source and section of a manifold3d Mesh64 (see :func:`from_manifold`)."""
-    verts = np.asarray(mm.vert_properties, dtype=np.float64)[:, :3]
-    faces = np.asarray(mm.tri_verts, dtype=np.int64).reshape(-1, 3)
-    run_index = np.asarray(mm.run_index, dtype=np.int64)
+    verts, faces = _geometry(mm)
+    run_ids, per_run, motion = _runs(mm)
+    run_source, run_section = _run_meta(run_ids, motion, sources, copies, placement)
+    return (verts, faces, np.repeat(run_ids, per_run), np.repeat(run_source, per_run),
+            np.repeat(run_section, per_run))
+
+
+def _geometry(mm) -> tuple[np.ndarray, np.ndarray]:
+    """(v, 3) float64 positions and (f, 3) int64 faces of a manifold3d Mesh64."""
+    return (np.asarray(mm.vert_properties, dtype=np.float64)[:, :3],
+            np.asarray(mm.tri_verts, dtype=np.int64).reshape(-1, 3))
+
+
+def _runs(mm) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(r,) int64 original ID and (r,) int64 triangle count of each run of a Mesh64,
+    and (r, 4, 3) float64 its transform (rows: the images of x, y, z, then the
+    translation)."""
     run_ids = np.asarray(mm.run_original_id, dtype=np.int64)
-    per_run = np.diff(run_index) // 3
+    per_run = np.diff(np.asarray(mm.run_index, dtype=np.int64)) // 3
+    return run_ids, per_run, np.asarray(mm.run_transform, dtype=np.float64).reshape(-1, 4, 3)
+
+
+def _run_meta(run_ids: np.ndarray, motion: np.ndarray, sources: Sources | None, copies: int,
+              placement: tuple[np.ndarray, np.ndarray] | None
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """(r,) int64 source and (r,) int64 section of each run (see :func:`_runs`)."""
     run_source = _run_sources(run_ids, sources)
     run_section = np.zeros(len(run_ids), dtype=np.int64)
-    motion = np.asarray(mm.run_transform, dtype=np.float64).reshape(-1, 4, 3)
     if copies > 1 and len(run_ids):
         # run_transform rows: the images of x, y, z; undo the later whole-solid rotation
         r = placement[0] if placement is not None else np.eye(3)
@@ -323,8 +364,7 @@ def _arrays(mm, sources: Sources | None, copies: int,
         cap = (run_source >= 0) & (run_source < len(sources.kept))
         run_source[cap], run_section[cap] = _stand_for(run_source[cap], motion[cap],
                                                        sources, copies, placement)
-    return (verts, faces, np.repeat(run_ids, per_run), np.repeat(run_source, per_run),
-            np.repeat(run_section, per_run))
+    return run_source, run_section
 
 
 def collapse_slivers(solid: m3d.Manifold) -> m3d.Manifold:

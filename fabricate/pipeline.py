@@ -660,7 +660,7 @@ def _placed(one, copies: int, radius: float, cut: float | None, tol: Tolerances,
         moves.append(("translate", finish.bed_shift(lo, hi, tol.build_volume)))
         return moves[-1][1]
 
-    mesh = from_pieces(core, union.turned(outer, copies), copies, cut_id, sources, place)
+    mesh = from_pieces(core, outer, union.turns(copies), cut_id, sources, place)
     del core, outer  # manifold3d holds about 450 bytes a triangle while they live
     heap.release()
     info: dict[str, Any] = {

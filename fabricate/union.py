@@ -72,10 +72,29 @@ def _batch(parts: list[m3d.Manifold]) -> m3d.Manifold:
 
 def turned(solid: m3d.Manifold, copies: int) -> Iterator[m3d.Manifold]:
     """``solid`` rotated about +z by k·360°/``copies``, k = 0 .. copies - 1, one at a
-    time. Every rotated copy is made here: pieces rotated apart (:func:`core`,
-    mesh.from_pieces) meet on vertices only the same rotation makes the same."""
+    time. Every rotated copy is made here or with :func:`turns`: pieces rotated apart
+    (:func:`core`, mesh.from_pieces) meet on vertices only the same rotation makes
+    the same."""
     for k in range(copies):
         yield solid.rotate((0.0, 0.0, 360.0 * k / copies))
+
+
+def turns(copies: int) -> np.ndarray:
+    """(copies, 3, 3) float64: the matrices :func:`turned` rotates by, as manifold3d
+    makes them (its own sine and cosine of degrees, exact at multiples of 90°).
+
+    Read off the images of the unit axes: p -> x c0 + y c1 + z c2 + 0 in float64,
+    column by column in that order, is then what manifold3d computes for every
+    vertex, to the last bit (measured on every copy of the flower n = 5..7).
+    """
+    probe = m3d.Manifold.cube((1.0, 1.0, 1.0))
+    at = np.asarray(probe.to_mesh64().vert_properties, dtype=np.float64)[:, :3]
+    axes = [int(np.flatnonzero(np.all(at == e, axis=1))[0]) for e in np.eye(3)]
+    out = np.empty((copies, 3, 3))
+    for k, solid in enumerate(turned(probe, copies)):
+        moved = np.asarray(solid.to_mesh64().vert_properties, dtype=np.float64)[:, :3]
+        out[k] = moved[axes].T  # columns: the images of x, y, z
+    return out
 
 
 def around(one: m3d.Manifold, copies: int) -> m3d.Manifold:

@@ -75,3 +75,21 @@ def test_copies_that_never_meet_or_meet_far_out_have_no_core():
     assert union.core_radius(one([5, 0, 0], [10, 0, 0]), 6) == 0.0  # six apart spokes
     assert union.core_radius(one([10, -6, 0], [10, 6, 0]), 6) == 0.0  # a ring: ends meet
     assert union.core_radius(one([0, 0, 0], [10, 0, 0]), 6) > 0.0  # a star: at the centre
+
+
+@pytest.mark.parametrize("copies", [3, 5, 6, 7])
+def test_turns_rotate_to_the_bit_as_manifold3d_does(copies):
+    # mesh.from_pieces turns the outer parts in numpy and welds them to a core that
+    # manifold3d turned: the seams meet only if both give the same positions, bit for bit
+    import manifold3d as m3d
+
+    from fabricate.mesh import turned_points
+
+    solid = m3d.Manifold.sphere(7.3, 40).translate((31.7, -4.1, 2.9))
+    v = np.asarray(solid.to_mesh64().vert_properties, dtype=np.float64)[:, :3]
+    turns = union.turns(copies)
+    assert turns.shape == (copies, 3, 3)
+    for turn, rotated in zip(turns, union.turned(solid, copies)):
+        theirs = np.asarray(rotated.to_mesh64().vert_properties, dtype=np.float64)[:, :3]
+        ours = turned_points(v, turn)
+        assert np.array_equal(ours.view(np.uint64), theirs.view(np.uint64))
