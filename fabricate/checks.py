@@ -4,8 +4,8 @@ self-intersections (pymeshlab, an implementation independent of ours)."""
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 
 import numpy as np
@@ -76,7 +76,8 @@ class Verification:
 
 
 def measure(mesh: Mesh, near: np.ndarray | None = None,
-            then: Callable[[Topology], object] | None = None) -> Verification:
+            then: Callable[[Topology], object] | None = None,
+            crossed: Callable[[], object] | None = None) -> Verification:
     """Measure the topology, self-intersections and volume of ``mesh``.
 
     near : (k,) int64 face indices, optional
@@ -88,6 +89,8 @@ def measure(mesh: Mesh, near: np.ndarray | None = None,
     then : called with the topology once it is counted, while the crossing tests go on:
         for work that should share the cores with them, but not add its memory to
         the topology's (the build's peak).
+    crossed : called as soon as a crossing is found (once or more), while the
+        tests go on: work started by ``then`` may stop there.
     """
     if len(mesh.faces) == 0:
         return Verification(0, 0, 0, 0, 0, 0, 0.0, 0, 0, ())
@@ -102,7 +105,7 @@ def measure(mesh: Mesh, near: np.ndarray | None = None,
 
     with ThreadPoolExecutor(_workers()) as pool:
         counted = pool.submit(count)
-        crossing = _crossing(mesh, near, pool)
+        crossing = _crossing(mesh, near, pool, crossed)
         topo = counted.result()
     closed = topo.boundary_edges == 0 and topo.non_manifold_edges == 0
     return Verification(
@@ -249,17 +252,29 @@ def _workers() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
 
 
-def _crossing(mesh: Mesh, near: np.ndarray | None, pool: ThreadPoolExecutor) -> np.ndarray:
+def _crossing(mesh: Mesh, near: np.ndarray | None, pool: ThreadPoolExecutor,
+              crossed: Callable[[], object] | None = None) -> np.ndarray:
     """(c,) int64 sorted faces that cross another (all faces, or ``near``'s region),
-    tested on ``pool``'s threads where the mesh is large."""
+    tested on ``pool``'s threads where the mesh is large; ``crossed()`` as soon as
+    any are found."""
     if near is not None:
-        return _crossing_among(mesh, meeting_boxes(mesh, np.asarray(near, dtype=np.int64)))
-    workers = _workers()
-    if workers < 2 or len(mesh.faces) < PARALLEL_FACES:
-        return _crossing_among(mesh, np.arange(len(mesh.faces)))
-    # pymeshlab lets go of the GIL, so boxes are tested in parallel
-    boxes = _boxes(mesh, np.arange(len(mesh.faces)), BOXES_PER_WORKER * workers)
-    found = list(pool.map(lambda box: _crossing_among(mesh, box), boxes))
+        groups = [meeting_boxes(mesh, np.asarray(near, dtype=np.int64))]
+    elif _workers() < 2 or len(mesh.faces) < PARALLEL_FACES:
+        groups = [np.arange(len(mesh.faces))]
+    else:  # pymeshlab lets go of the GIL, so boxes are tested in parallel
+        groups = _boxes(mesh, np.arange(len(mesh.faces)), BOXES_PER_WORKER * _workers())
+    def results() -> Iterator[np.ndarray]:
+        if len(groups) == 1:
+            yield _crossing_among(mesh, groups[0])
+            return
+        for done in as_completed([pool.submit(_crossing_among, mesh, box) for box in groups]):
+            yield done.result()
+
+    found = []
+    for faces in results():
+        found.append(faces)
+        if len(faces) and crossed is not None:
+            crossed()
     return np.unique(np.concatenate(found))
 
 

@@ -7,6 +7,7 @@ sequences them, times them and writes the files once everything is verified.
 from __future__ import annotations
 
 import hashlib
+import threading
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -203,8 +204,9 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
     try:
         with stage("union"):
             _, mesh, verification, attempts, info = _solidify_verified(
-                reduced, plan_r.sides, poly, spec.copies, tol, PLATE_FEATURES * 2.0 * tol.min_radius,
-                plan, keep_solid=multi_material, shared=shared,
+                reduced, plan_r.sides, poly, spec.copies, tol,
+                PLATE_FEATURES * 2.0 * tol.min_radius, plan, keep_solid=multi_material,
+                shared=shared,
                 ahead=None if multi_material else products.start)
         size = mesh.bounds()[1] - mesh.bounds()[0]
         finish.check_fits(size, tol.build_volume, profile.name)
@@ -304,18 +306,18 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
 class _Made:
     colours: Future  # (tri_color (f,) int64, colour keys (k,) int64, palette [(r, g, b)])
     png: Future  # bytes, or None without a preview
-    threemf: Future  # bytes, or None without a 3MF
+    threemf: Future  # bytearray, or None without a 3MF
 
 
 class _Products:
     """The colours, preview and 3MF of a mesh, made on ``pool``'s one thread.
 
-    Started with the whole as soon as it is placed and its topology counted
+    Started with the whole as soon as it is placed and its topology counted clean
     (:meth:`start`), they are made while its crossing tests run: those leave part
     of two cores idle, and numpy and lib3mf let go of the GIL (flower n = 6: 0.7 s
-    of preview and 2.7 s of 3MF, otherwise after the checks). :meth:`of` gives those of the mesh built, starting them again where
-    mending or a re-roll changed the mesh; work for a mesh left behind stops at its
-    next step.
+    of preview and 2.7 s of 3MF, otherwise after the checks). :meth:`of` gives
+    those of the mesh built, starting them again where mending or a re-roll changed
+    the mesh; work for a mesh left behind stops at its next step.
     """
 
     def __init__(self, pool: ThreadPoolExecutor, spec: Spec, spec_hash: str,
@@ -679,13 +681,21 @@ def _mend(mesh: Mesh, tol: Tolerances,
     each step kept only if it leaves fewer defects and no opening. Returns the mesh,
     its verification and how many defects went. ``ahead`` is called with ``mesh``
     while it is measured, once its topology is counted and found clean, and with
-    None once it is known to need mending: it will not be the mesh returned."""
+    None as soon as it is known to need mending (a crossing found, or any defect
+    once measured): it will not be the mesh returned."""
+    seen = threading.Event()  # a crossing, perhaps before the topology is counted
+
     def counted(topo: checks.Topology) -> None:
-        if ahead is not None and not len(topo.bad_faces):
+        if ahead is not None and not len(topo.bad_faces) and not seen.is_set():
             ahead(mesh)
 
-    v = checks.measure(mesh, then=counted)
-    if ahead is not None and not v.clean:
+    def crossed() -> None:
+        seen.set()
+        if ahead is not None:
+            ahead(None)
+
+    v = checks.measure(mesh, then=counted, crossed=crossed)
+    if ahead is not None and not v.clean:  # whatever came first, it is not this mesh
         ahead(None)
     mended = 0
     for share in MEND_RADII:

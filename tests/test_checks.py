@@ -150,9 +150,18 @@ def test_boxes_tested_in_parallel_find_every_crossing(monkeypatch):
     monkeypatch.setattr(checks.os, "sched_getaffinity", lambda _: {0, 1}, raising=False)
     one = checks._crossing_among(mesh, np.arange(len(mesh.faces)))
     monkeypatch.setattr(checks, "PARALLEL_FACES", 10)
-    v = checks.measure(mesh)  # boxes on two threads, the topology counted alongside
+    told = []
+    v = checks.measure(mesh, then=told.append, crossed=lambda: told.append("crossed"))
+    # boxes on two threads, the topology counted alongside and handed on
     assert len(one) > 1000 and np.array_equal(np.asarray(v.bad_faces), one)
     assert v.self_intersecting_faces == len(one) and v.bodies == 12 and v.watertight
+    topo = [t for t in told if isinstance(t, checks.Topology)]
+    assert len(topo) == 1 and topo[0].bodies == 12 and "crossed" in told
+    # a clean mesh: the topology is handed on, and no crossing is reported
+    told.clear()
+    ball = mesh_of(trimesh.creation.icosphere(5, 3.0))
+    assert checks.measure(ball, then=told.append, crossed=lambda: told.append("crossed")).ok
+    assert len(told) == 1 and isinstance(told[0], checks.Topology)
 
 
 def test_enclosed_volume_summed_in_chunks_is_the_volume(monkeypatch):
