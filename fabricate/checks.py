@@ -103,10 +103,16 @@ def measure(mesh: Mesh, near: np.ndarray | None = None,
             then(topo)
         return topo
 
-    with ThreadPoolExecutor(_workers()) as pool:
-        counted = pool.submit(count)
-        crossing = _crossing(mesh, near, pool, crossed)
-        topo = counted.result()
+    if len(mesh.faces) < PARALLEL_FACES or _workers() < 2:
+        # small: one after the other (two threads wanting the GIL for small numpy
+        # steps trade it every 5 ms; 3,000 small fuzz builds took 15 % longer)
+        topo = count()
+        crossing = _crossing(mesh, near, None, crossed)
+    else:
+        with ThreadPoolExecutor(_workers()) as pool:
+            counted = pool.submit(count)
+            crossing = _crossing(mesh, near, pool, crossed)
+            topo = counted.result()
     closed = topo.boundary_edges == 0 and topo.non_manifold_edges == 0
     return Verification(
         triangles=len(mesh.faces),
@@ -252,14 +258,14 @@ def _workers() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
 
 
-def _crossing(mesh: Mesh, near: np.ndarray | None, pool: ThreadPoolExecutor,
+def _crossing(mesh: Mesh, near: np.ndarray | None, pool: ThreadPoolExecutor | None,
               crossed: Callable[[], object] | None = None) -> np.ndarray:
     """(c,) int64 sorted faces that cross another (all faces, or ``near``'s region),
     tested on ``pool``'s threads where the mesh is large; ``crossed()`` as soon as
     any are found."""
     if near is not None:
         groups = [meeting_boxes(mesh, np.asarray(near, dtype=np.int64))]
-    elif _workers() < 2 or len(mesh.faces) < PARALLEL_FACES:
+    elif pool is None or len(mesh.faces) < PARALLEL_FACES:
         groups = [np.arange(len(mesh.faces))]
     else:  # pymeshlab lets go of the GIL, so boxes are tested in parallel
         groups = _boxes(mesh, np.arange(len(mesh.faces)), BOXES_PER_WORKER * _workers())
