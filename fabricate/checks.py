@@ -12,7 +12,7 @@ import numpy as np
 import pymeshlab
 
 from .errors import GeometryError
-from .mesh import Mesh, chunks, compact, row_max, row_min
+from .mesh import Mesh, compact, row_max, row_min
 
 
 @dataclass(frozen=True)
@@ -94,9 +94,6 @@ def measure(mesh: Mesh, near: np.ndarray | None = None,
     """
     if len(mesh.faces) == 0:
         return Verification(0, 0, 0, 0, 0, 0, 0.0, 0, 0, ())
-    # the topology (numpy, one core) is counted while pymeshlab tests the boxes: it
-    # takes the first worker, the boxes the other and then both (flower n = 6: 1.4
-    # s of topology and 4.3 s of crossing tests one after the other)
     def count() -> Topology:
         topo = topology(mesh)
         if then is not None:
@@ -109,6 +106,9 @@ def measure(mesh: Mesh, near: np.ndarray | None = None,
         topo = count()
         crossing = _crossing(mesh, near, None, crossed)
     else:
+        # the topology (numpy, one core) is counted while pymeshlab tests the boxes:
+        # it takes the first worker, the boxes the other and then both (flower n = 6:
+        # 1.4 s of topology and 4.3 s of crossing tests one after the other)
         with ThreadPoolExecutor(_workers()) as pool:
             counted = pool.submit(count)
             crossing = _crossing(mesh, near, pool, crossed)
@@ -261,14 +261,15 @@ def _workers() -> int:
 def _crossing(mesh: Mesh, near: np.ndarray | None, pool: ThreadPoolExecutor | None,
               crossed: Callable[[], object] | None = None) -> np.ndarray:
     """(c,) int64 sorted faces that cross another (all faces, or ``near``'s region),
-    tested on ``pool``'s threads where the mesh is large; ``crossed()`` as soon as
-    any are found."""
+    tested in boxes on ``pool``'s threads (None: in one piece here); ``crossed()`` as
+    soon as any are found."""
     if near is not None:
         groups = [meeting_boxes(mesh, np.asarray(near, dtype=np.int64))]
-    elif pool is None or len(mesh.faces) < PARALLEL_FACES:
+    elif pool is None:
         groups = [np.arange(len(mesh.faces))]
     else:  # pymeshlab lets go of the GIL, so boxes are tested in parallel
         groups = _boxes(mesh, np.arange(len(mesh.faces)), BOXES_PER_WORKER * _workers())
+
     def results() -> Iterator[np.ndarray]:
         if len(groups) == 1:
             yield _crossing_among(mesh, groups[0])
@@ -365,8 +366,7 @@ def enclosed_volume(mesh: Mesh) -> float:
     # a chunk of faces at a time: the three corner arrays of all of them were this
     # check's peak (flower n = 7: +160 MB at 2.3M faces)
     total = 0.0
-    for part in chunks(len(mesh.faces)):
-        tri = np.take(mesh.vertices, mesh.faces[part], axis=0)
+    for _, _, tri in mesh.corner_chunks():
         a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
         total += float(np.einsum("ij,ij->", a, np.cross(b, c)))
     return total / 6.0

@@ -17,7 +17,7 @@ from pathlib import Path
 import lib3mf
 import numpy as np
 
-from .mesh import Mesh, areas_normals, chunks
+from .mesh import Mesh, areas_normals
 
 
 def remove_stale_parts(folder: Path, name: str) -> None:
@@ -58,9 +58,8 @@ def stl_bytes(mesh: Mesh, header: str = "fabricate") -> bytearray:
     rec = np.frombuffer(data, dtype=_STL_RECORD, offset=84)
     # the float32 positions are the mesh's own (Mesh.vertices are float32 values)
     verts = mesh.vertices.astype(np.float32)
-    for part in chunks(f):
-        faces = mesh.faces[part]
-        rec["n"][part] = areas_normals(np.take(mesh.vertices, faces, axis=0))[1]
+    for part, faces, tri in mesh.corner_chunks():
+        rec["n"][part] = areas_normals(tri)[1]
         rec["v"][part] = np.take(verts, faces, axis=0)
     return data
 

@@ -59,13 +59,19 @@ class Mesh:
 
     def areas_normals(self) -> tuple[np.ndarray, np.ndarray]:
         """(f,) face areas in mm² and (f, 3) unit normals."""
-        # a chunk of faces at a time: the corners and edges of all faces at once were
-        # 300 MB at 2M faces
         area, unit = np.empty(len(self.faces)), np.empty((len(self.faces), 3))
-        for part in chunks(len(self.faces)):
-            area[part], unit[part] = areas_normals(np.take(self.vertices, self.faces[part],
-                                                           axis=0))
+        for part, _, tri in self.corner_chunks():
+            area[part], unit[part] = areas_normals(tri)
         return area, unit
+
+    def corner_chunks(self) -> Iterator[tuple[slice, np.ndarray, np.ndarray]]:
+        """The faces CHUNK at a time: their slice, (k, 3) int64 faces and (k, 3, 3)
+        float64 corners. The corners of all faces at once are 160 MB at 2M faces, and
+        the arrays made from them (edges, normals, shades) more: made whole, they were
+        each stage's peak memory."""
+        for part in chunks(len(self.faces)):
+            faces = self.faces[part]
+            yield part, faces, np.take(self.vertices, faces, axis=0)
 
 
 @dataclass(frozen=True)

@@ -198,8 +198,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
     # the colours, preview and 3MF are made on a thread of their own, from the whole
     # as soon as it is placed: while its checks run (see _Products)
     spec_hash = hashlib.sha256(spec.source.encode("utf-8")).hexdigest()
-    pool = ThreadPoolExecutor(1)
-    products = _Products(pool, spec, spec_hash, reduced, poly, preview_png,
+    products = _Products(spec, spec_hash, reduced, poly, preview_png,
                          out_dir is not None and "3mf" in spec.formats)
     try:
         with stage("union"):
@@ -298,8 +297,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
             outputs.append(path)
         return Built(mesh, rep, tuple(outputs), png)
     finally:
-        products.drop()
-        pool.shutdown(wait=True)
+        products.close()
 
 
 @dataclass(frozen=True)
@@ -310,7 +308,7 @@ class _Made:
 
 
 class _Products:
-    """The colours, preview and 3MF of a mesh, made on ``pool``'s one thread.
+    """The colours, preview and 3MF of a mesh, made on a thread of their own.
 
     Started with the whole as soon as it is placed and its topology counted clean
     (:meth:`start`), they are made while its crossing tests run: those leave part
@@ -320,9 +318,9 @@ class _Products:
     the mesh; work for a mesh left behind stops at its next step.
     """
 
-    def __init__(self, pool: ThreadPoolExecutor, spec: Spec, spec_hash: str,
-                 seg: Segments, poly: Polygons, png: bool, threemf: bool) -> None:
-        self._pool, self._spec, self._hash = pool, spec, spec_hash
+    def __init__(self, spec: Spec, spec_hash: str, seg: Segments, poly: Polygons, png: bool,
+                 threemf: bool) -> None:
+        self._pool, self._spec, self._hash = ThreadPoolExecutor(1), spec, spec_hash
         self._seg, self._poly, self._png, self._threemf = seg, poly, png, threemf
         self._mesh: Mesh | None = None
         self._made: _Made | None = None
@@ -343,9 +341,10 @@ class _Products:
         assert self._made is not None
         return self._made
 
-    def drop(self) -> None:
-        """Make nothing more (the build is done or failed)."""
+    def close(self) -> None:
+        """Make nothing more (the build is done or failed); wait for the thread."""
         self._mesh = self._made = None
+        self._pool.shutdown(wait=True)
 
     def _make(self, mesh: Mesh, plate_owner: np.ndarray,
               parts: list[tuple[int, Mesh]] | None, made: _Made) -> None:

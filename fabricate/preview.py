@@ -42,9 +42,8 @@ def render(mesh: Mesh, face_rgb: np.ndarray, size: tuple[int, int] = (800, 600),
     rgb = np.empty((len(mesh.faces), 3), dtype=np.uint8)
     # a chunk of faces at a time: the per-face arrays of all of them at once were the
     # build's peak memory (flower n = 5: +224 MB for 613k faces)
-    for part in chunks(len(mesh.faces)):
-        faces = mesh.faces[part]
-        _, n = areas_normals(np.take(mesh.vertices, faces, axis=0))
+    for part, faces, tri in mesh.corner_chunks():
+        _, n = areas_normals(tri)
         shade = 0.35 + 0.65 * np.clip(n @ light, 0.0, 1.0)
         rgb[part] = np.clip(face_rgb[part].astype(np.float64) * shade[:, None], 0,
                             255).astype(np.uint8)
@@ -146,9 +145,6 @@ def _draw(px: np.ndarray, py: np.ndarray, depth: np.ndarray, faces: np.ndarray,
         np.minimum.at(zbuf, pixel, d)
         won = d == zbuf[pixel]
         nearest[pixel[won]] = ids[f[won]]
-
-
-
 
 def thumbnail(png: bytes, size: tuple[int, int] = (256, 256)) -> bytes:
     """The picture shrunk onto a square canvas, as 3MF package thumbnails are shown."""
