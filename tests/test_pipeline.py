@@ -184,10 +184,11 @@ def test_products_made_ahead_are_those_of_the_mesh_built(tmp_path, monkeypatch):
     from test_export import read_3mf_strict
 
     mend = pipeline._mend
-    started = []
+    started, stopped = [], []
 
     def remade(mesh, tol, ahead=None):
-        spy = None if ahead is None else (lambda m: (started.append(m), ahead(m)))
+        spy = None if ahead is None else (
+            lambda m: ((stopped if m is None else started).append(m), ahead(m)))
         m, v, n = mend(mesh, tol, spy)
         if ahead is None:
             return m, v, n
@@ -197,7 +198,8 @@ def test_products_made_ahead_are_those_of_the_mesh_built(tmp_path, monkeypatch):
     monkeypatch.setattr(pipeline, "_mend", remade)
     s = spec.loads('name = "f"\n' + paper_flower(3, 30.0, 0.8, copies=6))
     built = pipeline.build(s, MK4, tmp_path)
-    assert len(started) == 1 and started[0] is not built.mesh  # made ahead, in vain
+    # made ahead once, of a clean whole (nothing stopped them), and in vain
+    assert len(started) == 1 and started[0] is not built.mesh and not stopped
     model, warnings = read_3mf_strict((tmp_path / "f.3mf").read_bytes(), tmp_path)
     objs = model.GetMeshObjects()
     assert objs.MoveNext() and warnings == []
