@@ -7,6 +7,7 @@ sequences them, times them and writes the files once everything is verified.
 from __future__ import annotations
 
 import hashlib
+import math
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -190,6 +191,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
                         "use fewer iterations, or a coarser --tolerance")
     lo, hi = _bounds(reduced, poly, spec.copies)
     finish.check_fits(hi - lo, tol.build_volume, profile.name)
+    check_faceting(reduced, tol.chord_error)
 
     plan = _Plan(islands=spec.islands, base=spec.base, orient=orient,
                  max_overhang=profile.max_overhang, near_bed=profile.nozzle_diameter,
@@ -397,6 +399,21 @@ def _threemf(spec: Spec, mesh: Mesh, tri_color: np.ndarray, palette: list[tuple[
         return export.threemf_parts_bytes([m for _, m in parts], [k for k, _ in parts],
                                           spec.palette, spec.name, meta, thumb)
     return export.threemf_bytes(mesh, spec.name, meta, tri_color, palette, thumb)
+
+
+def check_faceting(seg: Segments, chord_error: float) -> None:
+    """Raise SpecError where the thickest strand of ``seg`` (as printed) needs more
+    than solids.MAX_SIDES sides to keep its facets within ``chord_error`` mm."""
+    if not len(seg):
+        return
+    thickest = float(seg.radius.max())
+    finest = solids.finest_tolerance(thickest)
+    if finest > chord_error:
+        need = math.ceil(finest * 1e4) / 1e4
+        raise SpecError(f"turtle.radius: strands {2.0 * thickest:.4g} mm thick (as printed) "
+                        f"need more than {solids.MAX_SIDES} sides to stay within the "
+                        f"tolerance of {chord_error:g} mm; use --tolerance {need:g} or "
+                        "more, or thinner strands")
 
 
 def fit_scale(seg: Segments, poly: Polygons, copies: int, size: float,

@@ -51,8 +51,8 @@ _KEYS = {"name": str, "technology": str, "build_volume": list, "nozzle_diameter"
          "max_overhang": float, "density": float, "filaments": int,
          "filament_diameter": float}
 _OPTIONAL = {"filament_diameter"}  # required for fdm only
-# solids.MAX_SIDES sides keep facets within a tolerance t up to a radius of about 930 t
-# (4.7 mm at this one); finer, ordinary strands would facet deeper than promised.
+# Ordinary strands keep to it (solids.MAX_SIDES sides keep facets within a tolerance t
+# up to a radius of about 6,600 t, 33 mm at this one; thicker ones are refused).
 MIN_TOLERANCE = 0.005
 
 

@@ -173,6 +173,8 @@ def reduce(seg: Segments, tolerance: float, exact: bool = False) -> Reduced:
     options = []
     for share in shares:
         sides = sides_for(r, share * tolerance)
+        if share < 1.0 and np.any(facet_depth(r, sides) > share * tolerance):
+            continue  # finer than MAX_SIDES sides facet: its promise would not hold
         need = gap + facet_depth(r, sides)[j]
         removed, exact_into = _remove(n, i, j, need, rank, 0.0 if exact else tolerance)
         options.append((share, sides, removed, exact_into))

@@ -18,7 +18,10 @@ import numpy as np
 from .segments import Polygons, Segments
 
 MIN_SIDES = 8
-MAX_SIDES = 96
+# The most sides a capsule gets. A strand they cannot facet within the tolerance (a
+# radius over about 6,600 tolerances: 33 mm at the finest, 0.005 mm) is refused by
+# the build (pipeline.check_faceting) rather than faceted deeper than promised.
+MAX_SIDES = 256
 
 
 def sides_for(radius: np.ndarray, chord_error: float) -> np.ndarray:
@@ -35,6 +38,11 @@ def sides_for(radius: np.ndarray, chord_error: float) -> np.ndarray:
     with np.errstate(divide="ignore"):
         n = np.ceil(np.pi / np.arccos(ratio))
     return np.clip(np.nan_to_num(n, posinf=MAX_SIDES), MIN_SIDES, MAX_SIDES).astype(np.int64)
+
+
+def finest_tolerance(radius: float) -> float:
+    """The finest tolerance (mm) MAX_SIDES sides keep a strand of ``radius`` mm within."""
+    return float(facet_depth(np.array([radius]), np.array([MAX_SIDES]))[0])
 
 
 def facet_depth(radius: np.ndarray, sides: np.ndarray) -> np.ndarray:

@@ -46,6 +46,10 @@ CATALOGUE = [
          r"lsystem\.iterations: 60 iterations would draw .* segments, more than the limit of 2,000,000; use at most 13 iterations"),
     case(GOOD.replace("iterations = 1", "iterations = 11"), 2,
          r"lsystem\.iterations: the figure keeps 88,574 capsules after reduction, more than the limit of 60,000; use fewer iterations, or a coarser --tolerance"),
+    case('[lsystem]\naxiom = "F"\niterations = 0\nangle = 30\nrules = ["F -> FF"]\n'
+         "[turtle]\nstep = 20\nradius = 40\n", 2,
+         r"turtle\.radius: strands 80 mm thick \(as printed\) need more than 256 sides to stay within the tolerance of 0\.005 mm; use --tolerance 0\.0061 or more, or thinner strands",
+         args=["--tolerance", "0.005"]),
     case(GOOD, 2, r"--tolerance: 0\.3 mm is outside 0\.005 to 0\.225 mm \(half the minimum feature of Original Prusa MK4\); choose a tolerance in that range", args=["--tolerance", "0.3"]),
     case(GOOD.replace('"F -> F[+F]F"', '"F -> F[+F]F", "X -> XXXXXXXXXX"').replace('axiom = "F"', 'axiom = "FX"').replace("iterations = 1", "iterations = 8"), 2,
          r"lsystem\.iterations: 8 iterations would derive 100,016,401 modules, more than the limit of 20,000,000; use at most 7 iterations"),

@@ -239,3 +239,17 @@ def test_candidate_pairs_found_a_chunk_at_a_time_are_all_of_them(monkeypatch):
     assert len(whole[0]) > 500
     for w, c in zip(whole, chunked):
         assert np.array_equal(w, c)
+
+
+def test_no_share_is_chosen_whose_facets_the_largest_hull_cannot_keep(monkeypatch):
+    # A 30 mm strand with 50 twigs 2 µm off it at 0.005 mm: 0.45 of the tolerance
+    # would absorb the twigs, but takes 257 sides, more than solids.MAX_SIDES; with
+    # the hull capped there, its facets would cut deeper than that share (measured
+    # 0.00226 against 0.00225 mm)
+    monkeypatch.setattr(reduce, "FACET_SHARES", (1.0, 0.45))
+    k = 50
+    s = seg_of([[0, 0, 0]] + [[1.0 + 0.3 * i, 0.002, 0] for i in range(k)],
+               [[40, 0, 0]] + [[1.2 + 0.3 * i, 0.002, 0] for i in range(k)], radius=15.0)
+    r = reduce.reduce(s, 0.005)
+    assert (len(r.segments), r.facet_share) == (k + 1, 1.0)
+    assert np.all(solids.facet_depth(r.segments.radius, r.sides) <= r.facet_share * 0.005)

@@ -21,7 +21,8 @@ def test_sides_keep_chord_error_within_tolerance(r, tol):
     assert n == 8 or r * (1 - math.cos(math.pi / (n - 1)) ** 2) > tol  # no more sides than needed
 
 
-@pytest.mark.parametrize("r, tol", [(0.3, 0.02), (1.0, 0.02), (5.0, 0.01)])
+# 5 mm at 0.005 mm takes 100 sides: past the 96 that clipped it before
+@pytest.mark.parametrize("r, tol", [(0.3, 0.02), (1.0, 0.02), (5.0, 0.01), (5.0, 0.005)])
 def test_capsule_surface_is_within_tolerance_of_the_round_capsule(r, tol):
     # Every facet plane of the hull is at least r - tol from the axis segment, so the
     # polytope holds the round capsule shrunk by tol (and lies inside the round one).
