@@ -12,7 +12,7 @@ import io
 import numpy as np
 from PIL import Image
 
-from .mesh import Mesh, areas_normals, chunks, row_max, row_min
+from .mesh import Mesh, areas_normals, row_max, row_min
 
 BACKGROUND = (246, 246, 242)
 
@@ -68,20 +68,6 @@ def _buffers(w: int, h: int) -> tuple[np.ndarray, np.ndarray]:
     """(w h,) float32 depth buffer, all infinity, and (w h,) int32 nearest faces, all -1."""
     # float32 depth, int32 faces: 1600 x 1200 buffers in 15 MB, not 31
     return np.full(w * h, np.inf, dtype=np.float32), np.full(w * h, -1, dtype=np.int32)
-
-
-def _rasterize(px: np.ndarray, py: np.ndarray, depth: np.ndarray, faces: np.ndarray,
-               w: int, h: int) -> np.ndarray:
-    """(h, w) int64: per pixel, the face (row of ``faces``) nearest the camera at
-    the pixel's centre, or -1.
-
-    px, py : (v,) float64 pixel coordinates, y down; depth : (v,) float64, larger is
-    farther; faces : (f, 3) int64.
-    """
-    zbuf, nearest = _buffers(w, h)
-    for part in chunks(len(faces)):
-        _draw(px, py, depth, faces[part], np.arange(part.start, part.stop), zbuf, nearest, w, h)
-    return nearest.reshape(h, w).astype(np.int64)
 
 
 def _draw(px: np.ndarray, py: np.ndarray, depth: np.ndarray, faces: np.ndarray,

@@ -9,6 +9,14 @@ from fabricate import mesh as mesh_module
 from fabricate import preview
 
 
+def rasterize(px, py, depth, faces, w, h):
+    """(h, w) int64: per pixel, the face drawn nearest the camera, or -1 (preview._draw
+    into fresh buffers, all faces in one call)."""
+    zbuf, nearest = preview._buffers(w, h)
+    preview._draw(px, py, depth, faces, np.arange(len(faces)), zbuf, nearest, w, h)
+    return nearest.reshape(h, w).astype(np.int64)
+
+
 def square(x0, y0, size, depth):
     """Two triangles covering [x0, x0 + size]² at one depth (pixel coordinates)."""
     px = np.array([x0, x0 + size, x0 + size, x0], dtype=np.float64)
@@ -18,7 +26,7 @@ def square(x0, y0, size, depth):
 
 def test_every_pixel_centre_inside_is_covered_and_none_outside():
     px, py, d, f = square(2.0, 3.0, 10.0, 1.0)
-    near = preview._rasterize(px, py, d, f, 20, 20)
+    near = rasterize(px, py, d, f, 20, 20)
     # centres (i + 0.5) inside [2, 12] x [3, 13]: i = 2..11, j = 3..12, the diagonal too
     expected = np.zeros((20, 20), dtype=bool)
     expected[3:13, 2:12] = True
@@ -33,7 +41,7 @@ def test_the_nearer_face_wins_whatever_the_order():
         py = np.r_[first[1], second[1]]
         d = np.r_[first[2], second[2]]
         f = np.r_[first[3], second[3] + 4]
-        near = preview._rasterize(px, py, d, f, 16, 16)
+        near = rasterize(px, py, d, f, 16, 16)
         owner = np.where(near >= 0, near // 2, -1)  # which square
         nearer = 1 if second is b else 0
         assert (owner[5:10, 5:10] == nearer).all()
@@ -43,7 +51,7 @@ def test_the_nearer_face_wins_whatever_the_order():
 def test_faces_larger_than_one_pass_are_drawn_whole(monkeypatch):
     monkeypatch.setattr(preview, "PASS", 64)  # one face covers more pixels than a pass
     px, py, d, f = square(0.0, 0.0, 40.0, 1.0)
-    assert (preview._rasterize(px, py, d, f, 40, 40) >= 0).all()
+    assert (rasterize(px, py, d, f, 40, 40) >= 0).all()
 
 
 def test_sphere_is_drawn_whole_in_its_colour_on_the_background():
