@@ -94,6 +94,7 @@ def measure(mesh: Mesh, near: np.ndarray | None = None,
     """
     if len(mesh.faces) == 0:
         return Verification(0, 0, 0, 0, 0, 0, 0.0, 0, 0, ())
+
     def count() -> Topology:
         topo = topology(mesh)
         if then is not None:

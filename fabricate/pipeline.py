@@ -338,6 +338,7 @@ class _Products:
 
     def of(self, mesh: Mesh, plate_owner: np.ndarray,
            parts: list[tuple[int, Mesh]] | None = None) -> _Made:
+        """The products of ``mesh``: those made ahead if they are its, else started now."""
         if self._mesh is not mesh or self._made is None:
             self.start(mesh, plate_owner, parts)
         assert self._made is not None

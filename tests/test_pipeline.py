@@ -8,7 +8,7 @@ from fabricate import pipeline, profiles, spec, union
 from fabricate.errors import SpecError
 from fabricate.mesh import GRID
 
-from conftest import MINIMAL, ROOT, paper_flower
+from conftest import MINIMAL, paper_flower
 
 MK4 = profiles.load("prusa-mk4")
 
