@@ -351,7 +351,12 @@ def _runs(mm) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     translation)."""
     run_ids = np.asarray(mm.run_original_id, dtype=np.int64)
     per_run = np.diff(np.asarray(mm.run_index, dtype=np.int64)) // 3
-    return run_ids, per_run, np.asarray(mm.run_transform, dtype=np.float64).reshape(-1, 4, 3)
+    motion = np.asarray(mm.run_transform, dtype=np.float64)
+    # manifold3d 3.5 gives each run's 3 x 4 matrix column by column, (r, 4, 3);
+    # 4.0 gives the matrices themselves, (r, 3, 4)
+    if motion.ndim == 3 and motion.shape[1:] == (3, 4):
+        return run_ids, per_run, motion.transpose(0, 2, 1)
+    return run_ids, per_run, motion.reshape(-1, 4, 3)
 
 
 def _run_meta(run_ids: np.ndarray, motion: np.ndarray, sources: Sources | None, copies: int,

@@ -158,8 +158,9 @@ def test_failed_shared_attempts_re_roll_then_union_every_capsule(tmp_path, monke
     def failing(*args, **kwargs):
         solid, info, mesh, v = real(*args, **kwargs)
         calls.append(v.self_intersecting_faces)
-        if len(calls) <= failures:  # as if face 0 had crossed another
-            v = replace(v, self_intersecting_faces=1, bad_faces=(0,))
+        if len(calls) <= failures:  # as if a capsule's face had crossed another
+            face = int(np.flatnonzero(mesh.source >= 0)[0])
+            v = replace(v, self_intersecting_faces=1, bad_faces=(face,))
         return solid, info, mesh, v
 
     monkeypatch.setattr(pipeline, "_whole", failing)

@@ -1,9 +1,12 @@
+from types import SimpleNamespace
+
+import manifold3d as m3d
 import numpy as np
 import pytest
 import trimesh
 
 from fabricate import checks
-from fabricate.mesh import GRID, collapse_near, weld
+from fabricate.mesh import GRID, _runs, collapse_near, weld
 
 from conftest import mesh_from
 
@@ -106,3 +109,20 @@ def test_an_edge_through_a_vertex_of_the_other_side_is_split_there():
     assert checks.topology(closed).non_manifold_edges == 0
     assert checks.enclosed_volume(closed) == pytest.approx(64.0, rel=1e-6)
     assert sorted(set(source.tolist())) == list(range(n))  # the split face keeps its source
+
+
+def test_run_transforms_read_the_same_from_either_manifold3d_layout():
+    cube = m3d.Manifold.cube((1.0, 2.0, 3.0)).as_original()
+    moved = cube.rotate((0.0, 0.0, 90.0)).translate((10.0, 20.0, 30.0))
+    mm = m3d.Manifold.batch_boolean([cube, moved], m3d.OpType.Add).to_mesh64()
+    ids, per_run, motion = _runs(mm)
+    # rows: the images of x, y, z, then the translation
+    turned = np.flatnonzero(np.abs(motion[:, 3]).sum(axis=1) > 0)
+    np.testing.assert_allclose(motion[turned[0]], [[0, 1, 0], [-1, 0, 0], [0, 0, 1], [10, 20, 30]],
+                               atol=1e-12)
+    # manifold3d 3.5 hands them over column by column, (r, 4, 3); 4.0 as (r, 3, 4) matrices
+    for layout in (motion, motion.transpose(0, 2, 1)):
+        other = SimpleNamespace(run_original_id=mm.run_original_id, run_index=mm.run_index,
+                                run_transform=layout)
+        np.testing.assert_array_equal(_runs(other)[2], motion)
+    assert per_run.sum() == np.asarray(mm.tri_verts).size // 3 and len(ids) == len(motion)
