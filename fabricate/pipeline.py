@@ -520,9 +520,8 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
     """Union, finish (islands, orientation, base), place and verify; mend what
     rounding left (:func:`_mend`), re-roll the capsules of defects that stay.
 
-    With symmetry the section is verified (and mended) on its own before it is
-    rotated into place: a section that does not mend is re-rolled at a sixth of the
-    cost of the whole.
+    With symmetry the section is placed unchecked: the whole's check covers it,
+    and the capsules behind a defect that does not mend are re-rolled in every copy.
     With ``shared`` the section is unioned from its shared sub-structures
     (:func:`union.shared`) for the first SHARED_ATTEMPTS attempts, re-rolled the
     same way (a capsule turns in every copy at once); the ones after union every
@@ -537,11 +536,11 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
     roll = rng.uniform(0.0, 2.0 * np.pi, len(seg))
     plate_parts, plate_owner = solids.plates(poly, thickness)
     plate_owner = np.asarray(plate_owner, dtype=np.int64)
-    # Products are made ahead only of copies of a section checked and mended on its
-    # own: those wholes come out clean (the flower n = 5..7 and the seed tree mend
-    # nothing there). Without symmetry the whole's check is the union's first,
-    # where mending is common (1.24a, 1.25, 2.8), and work made ahead in vain slowed
-    # the checks it shared the cores with (1.24a n = 6 4.9 -> 5.3-5.5 s).
+    # Products are made ahead only of symmetric wholes: theirs come out clean (the
+    # flower n = 5..7 and the seed tree mend nothing; the flower n = 5 at 0.1 mm
+    # mends 4 defects, and its products are made again). Without symmetry mending
+    # is common (1.24a, 1.25, 2.8), and work made ahead in vain slowed the checks
+    # it shared the cores with (1.24a n = 6 4.9 -> 5.3-5.5 s).
     on_whole = None if ahead is None or copies == 1 else (
         lambda mesh: ahead(mesh, plate_owner))
     # where the copies meet, for builds whose finish needs no whole solid (plates
@@ -558,34 +557,29 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
         # copies named from their motions where sub-structures are shared
         sources = Sources(id_to_source) if shared is None else Sources(id_to_source, seg)
         exact, cut = _section(parts, plate_parts, shared, copies, plan)
-        bad_mesh, bad = None, None
-        if copies > 1:
-            # A section whose defects mend in place goes on: the whole is mended
-            # the same way (its unrotated copy is this very mesh). One that does not
-            # is re-rolled here, at a fraction of the cost of the whole.
-            sm, sv, _ = _mend(from_manifold(exact, sources, collapse=False), tol)
-            if not sv.clean:
-                bad_mesh, bad = sm, sv
-            del sm
-            heap.release()
-        # the section's solid is handed on, not kept here: placed, it is freed before
+        # The section is not checked on its own before it is placed: since slivers
+        # are collapsed (collapse_slivers) it came out clean in every symmetric
+        # build measured (the flower n = 3..5 at radius 0.4 and 0.8 mm and
+        # tolerance 0.05, 0.1 and 0.2 mm, the seed tree n = 3..5: 24 of 24), and
+        # its check cost a sixth of the whole's, in vain; the whole is checked and
+        # mended as ever, and a section that does not mend is re-rolled from it.
+        # The section's solid is handed on, not kept here: placed, it is freed before
         # the whole is checked (about 450 bytes a triangle; flower n = 7 160 MB). A
         # fallback or a re-roll makes it again.
         section = _Once(exact, lambda: _section(parts, plate_parts, shared, copies, plan)[0])
         del exact
-        if bad is None:
-            solid, info, mesh, v = _whole(section, copies, plan, tol, sources, cut, keep_solid,
-                                          rho, on_whole)
-            if v.ok:
-                # for materials.regions, which runs (multi-material) only unshared,
-                # where these are every capsule
-                info["parts"] = parts + plate_parts
-                info["shared"] = None if shared is None else {
-                    "solids": len(shared.groups), "copies": shared.copies,
-                    "capsules_built": len(shared.build)}
-                info["plate_owner"] = plate_owner
-                return solid, mesh, v, attempt, info
-            bad_mesh, bad = mesh, v
+        solid, info, mesh, v = _whole(section, copies, plan, tol, sources, cut, keep_solid,
+                                      rho, on_whole)
+        if v.ok:
+            # for materials.regions, which runs (multi-material) only unshared,
+            # where these are every capsule
+            info["parts"] = parts + plate_parts
+            info["shared"] = None if shared is None else {
+                "solids": len(shared.groups), "copies": shared.copies,
+                "capsules_built": len(shared.build)}
+            info["plate_owner"] = plate_owner
+            return solid, mesh, v, attempt, info
+        bad_mesh, bad = mesh, v
         last = bad
         # Near-coplanar facets of overlapping capsules leave float-precision folds
         # and pinched edges: turn the capsules involved to other angles and union again.
