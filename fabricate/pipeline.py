@@ -562,7 +562,7 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
         # build measured (the flower n = 3..5 at radius 0.4 and 0.8 mm and
         # tolerance 0.05, 0.1 and 0.2 mm, the seed tree n = 3..5: 24 of 24), and
         # its check cost a sixth of the whole's, in vain; the whole is checked and
-        # mended as ever, and a section that does not mend is re-rolled from it.
+        # mended as ever, and the capsules behind what does not mend are re-rolled.
         # The section's solid is handed on, not kept here: placed, it is freed before
         # the whole is checked (about 450 bytes a triangle; flower n = 7 160 MB). A
         # fallback or a re-roll makes it again.
@@ -579,13 +579,12 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
                 "capsules_built": len(shared.build)}
             info["plate_owner"] = plate_owner
             return solid, mesh, v, attempt, info
-        bad_mesh, bad = mesh, v
-        last = bad
+        last = v
         # Near-coplanar facets of overlapping capsules leave float-precision folds
         # and pinched edges: turn the capsules involved to other angles and union again.
-        involved = np.unique(bad_mesh.source[list(bad.bad_faces)])
+        involved = np.unique(mesh.source[list(v.bad_faces)])
         involved = involved[(involved >= 0) & (involved < len(seg))]
-        stuck = bad.boundary_edges or not len(involved)  # a re-roll would not help
+        stuck = v.boundary_edges or not len(involved)  # a re-roll would not help
         if shared is not None and (stuck or attempt >= SHARED_ATTEMPTS):
             shared = None
             continue
