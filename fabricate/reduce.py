@@ -227,7 +227,7 @@ def overlap_counts(seg: Segments, kept: list[np.ndarray], sample: int = OVERLAP_
             a, b = owner[g[near["i"]]], owner[h[near["j"]]]
             close = (a != b) & (near["v"] < r[a] + r[b])
             keys.append(a[close] * len(seg) + b[close])
-    key = np.unique(np.concatenate(keys)) if keys else np.zeros(0, np.int64)
+    key = _distinct(np.concatenate(keys)) if keys else np.zeros(0, np.int64)
     a, b = key // len(seg), key % len(seg)
     scale = len(cand) / len(chosen) / 2.0
     return np.array([scale * np.count_nonzero(k[a] & k[b]) for k in kept])
@@ -259,7 +259,14 @@ def _containers(seg: Segments, rank: np.ndarray,
         return empty
     r = seg.radius
     d = seg.end - seg.start
-    owner, points, spacing = _axis_points(seg, np.arange(n))
+    # Any spacing finds every pair; a finer one narrows each query's reach (by half
+    # the spacing) and adds points along long axes only. About one point per end
+    # point: the flower n = 7 (39,063 axes 0.03 mm long on average, radius 0.4 mm)
+    # met 6.8 M candidates at 0.4 mm and took 0.90 s, 0.28 s at 0.05 mm; builds of
+    # long axes keep their radius.
+    length = np.linalg.norm(d, axis=1)
+    spacing = float(np.clip(length.sum() / (2 * n), r.min() / 8.0, r.min()))
+    owner, points, spacing = _axis_points(seg, np.arange(n), spacing)
     points = cKDTree(points)
     # An end point of i within r_j - r_i + slack of j's axis is within that plus half a
     # spacing of one of j's points: one query per radius class of the end points.
@@ -309,20 +316,26 @@ def _distinct(keys: np.ndarray) -> np.ndarray:
     """(k,) int64 sorted distinct ``keys``; sorting beats np.unique's hashing here (6 M
     keys: 0.4 s against 2.7 s)."""
     keys = np.sort(keys)
-    return keys[np.concatenate([[True], keys[1:] != keys[:-1]])]
+    return keys[np.concatenate([[True], keys[1:] != keys[:-1]])] if len(keys) else keys
 
 
-def _axis_points(seg: Segments, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """Points along the axes of segments ``idx``, at most their smallest radius apart,
-    both ends included: (p,) int64 owning segment, (p, 3) float64 points, the spacing."""
+def _axis_points(seg: Segments, idx: np.ndarray, spacing: float | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, float]:
+    """Points along the axes of segments ``idx``, at most ``spacing`` (default: their
+    smallest radius) apart, both ends included: (p,) int64 owning segment, (p, 3)
+    float64 points, the spacing."""
     d = seg.end[idx] - seg.start[idx]
-    spacing = max(float(seg.radius[idx].min()), 1e-6)
-    counts = np.minimum(np.ceil(np.linalg.norm(d, axis=1) / spacing).astype(np.int64) + 1,
-                        100_000)
+    if spacing is None:
+        spacing = float(seg.radius[idx].min())
+    spacing = max(spacing, 1e-6)
+    length = np.linalg.norm(d, axis=1)
+    counts = np.minimum(np.ceil(length / spacing).astype(np.int64) + 1, 100_000)
     local = np.repeat(np.arange(len(idx)), counts)
     step = np.arange(len(local)) - (np.cumsum(counts) - counts)[local]
     frac = step / np.maximum(counts[local] - 1, 1)
-    return idx[local], seg.start[idx][local] + d[local] * frac[:, None], spacing
+    # the points of an axis too long for 100,000 of them lie further apart
+    widest = float((length / np.maximum(counts - 1, 1)).max()) if len(idx) else 0.0
+    return idx[local], seg.start[idx][local] + d[local] * frac[:, None], max(spacing, widest)
 
 
 def _classes(radius: np.ndarray) -> np.ndarray:
@@ -343,15 +356,22 @@ def _remove(n: int, i: np.ndarray, j: np.ndarray, need: np.ndarray, rank: np.nda
     and (n,) bool removed into a container with need <= 0 (exactly).
     """
     removed = np.zeros(n, dtype=bool)
-    exact = np.zeros(n, dtype=bool)
     ok = need <= limit
     i, j, need = i[ok], j[ok], need[ok]
-    order = np.argsort(rank[i], kind="stable")
-    i, j, need = i[order], j[order], need[order]
-    bounds = np.flatnonzero(np.diff(i)) + 1
-    for lo, hi in zip(np.concatenate([[0], bounds]), np.concatenate([bounds, [len(i)]])):
-        held = ~removed[j[lo:hi]]
-        if held.any():
-            removed[i[lo]] = True
-            exact[i[lo]] = bool((need[lo:hi][held] <= 0.0).any())
+    # A container that lies in no other is kept whatever happens, and what it holds
+    # goes: decided at once (the flower n = 7: every one of its 31,250 twigs; one at
+    # a time they took 0.19-0.30 s a facet share). Only the rest go in rank order.
+    held_by_none = np.ones(n, dtype=bool)
+    held_by_none[i] = False
+    removed[i[held_by_none[j]]] = True
+    rest = ~removed[i]
+    ri, rj = i[rest], j[rest]
+    order = np.argsort(rank[ri], kind="stable")
+    ri, rj = ri[order], rj[order]
+    bounds = np.flatnonzero(np.diff(ri)) + 1
+    for lo, hi in zip(np.concatenate([[0], bounds]), np.concatenate([bounds, [len(ri)]])):
+        if not removed[rj[lo:hi]].all():
+            removed[ri[lo]] = True
+    exact = np.zeros(n, dtype=bool)
+    exact[i[removed[i] & ~removed[j] & (need <= 0.0)]] = True
     return removed, exact

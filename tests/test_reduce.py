@@ -169,6 +169,7 @@ def test_overlaps_are_counted_per_kept_set():
     every = np.ones(4, dtype=bool)
     outer = np.array([True, False, True, True])
     assert list(reduce.overlap_counts(seg, [every, outer])) == [2.0, 0.0]
+    assert list(reduce.overlap_counts(seg, [outer])) == [0.0]  # no pair meets at all
 
 
 def segment_distances(p0, p1, q0, q1):
@@ -253,3 +254,65 @@ def test_no_share_is_chosen_whose_facets_the_largest_hull_cannot_keep(monkeypatc
     r = reduce.reduce(s, 0.005)
     assert (len(r.segments), r.facet_share) == (k + 1, 1.0)
     assert np.all(solids.facet_depth(r.segments.radius, r.sides) <= r.facet_share * 0.005)
+
+
+def _point_segment_distance(p, a, b):
+    d = b - a
+    t = np.clip(np.einsum("ij,ij->i", p - a, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-300),
+                0.0, 1.0)
+    return np.linalg.norm(p - (a + t[:, None] * d), axis=1)
+
+
+@pytest.mark.parametrize("twig", [0.03, 0.5, 3.0])
+def test_candidate_pairs_are_those_every_pair_compared_gives(twig):
+    # twigs far shorter than their radius (the flower n = 7's, where the axis points
+    # lie closer than the radius) and longer ones, about a few long stems
+    rng = np.random.default_rng(11)
+    stems = np.array([[-4.0, 0, 0], [0, -4.0, 0], [0, 0, -4.0]])
+    on = rng.integers(0, 3, 300)  # the stem each twig runs along
+    axis = -stems[on] / 4.0
+    # off the axis by about what a 0.9 mm stem can hold of a 0.85 mm twig (0.1 mm
+    # with the slack), anywhere between the points the stem is sampled at: so close
+    # to the axis, a reach short of half their spacing misses some
+    side = np.cross(axis, rng.normal(size=(300, 3)))
+    side /= np.linalg.norm(side, axis=1)[:, None]
+    start = stems[on] * rng.uniform(-0.9, 0.2, (300, 1)) + side * rng.uniform(0.0, 0.12, (300, 1))
+    a = np.vstack([stems, start])
+    b = np.vstack([-stems, start + axis * twig])
+    r = np.concatenate([[0.9, 0.9, 0.9], np.full(300, 0.85)])
+    s = Segments(a, b, r, np.zeros(len(a), np.int64), np.zeros(len(a), np.int64))
+    rank = reduce._rank(s)
+    i, j, gap = reduce._containers(s, rank, 0.05)
+    n = len(s)
+    ii, jj = np.repeat(np.arange(n), n), np.tile(np.arange(n), n)
+    far = np.maximum(_point_segment_distance(a[ii], a[jj], b[jj]),
+                     _point_segment_distance(b[ii], a[jj], b[jj]))
+    g = far + r[ii] - r[jj]
+    want = (ii != jj) & (rank[jj] < rank[ii]) & (g <= 0.05)
+    assert want.sum() > 20
+    got = np.sort(i * n + j)
+    assert np.array_equal(got, np.flatnonzero(want))
+    np.testing.assert_allclose(gap[np.argsort(i * n + j)], g[want], atol=1e-12)
+
+
+def test_capsules_go_as_deciding_them_one_at_a_time_in_rank_order_gives():
+    # containers that are held themselves, in chains, so the order matters
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        n = int(rng.integers(2, 30))
+        rank = rng.permutation(n)
+        pairs = [(x, y) for x in range(n) for y in range(n)
+                 if rank[y] < rank[x] and rng.random() < 0.15]
+        if not pairs:
+            continue
+        i, j = (np.array(c, dtype=np.int64) for c in zip(*pairs))
+        need = rng.uniform(-0.2, 0.3, len(i))
+        removed, exact = reduce._remove(n, i, j, need, rank, 0.1)
+        want, want_exact = np.zeros(n, bool), np.zeros(n, bool)
+        for x in np.argsort(rank):
+            held = [(y, d) for xx, y, d in zip(i, j, need) if xx == x and d <= 0.1
+                    and not want[y]]
+            if held:
+                want[x] = True
+                want_exact[x] = any(d <= 0.0 for _, d in held)
+        assert np.array_equal(removed, want) and np.array_equal(exact, want_exact)
