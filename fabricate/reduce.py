@@ -360,7 +360,8 @@ def _remove(n: int, i: np.ndarray, j: np.ndarray, need: np.ndarray, rank: np.nda
     i, j, need = i[ok], j[ok], need[ok]
     # A container that lies in no other is kept whatever happens, and what it holds
     # goes: decided at once (the flower n = 7: every one of its 31,250 twigs; one at
-    # a time they took 0.19-0.30 s a facet share). Only the rest go in rank order.
+    # a time they took 0.19-0.30 s a facet share). The rest go in rank order, each
+    # after its containers, whose fate is then final as it was in the loop over all.
     held_by_none = np.ones(n, dtype=bool)
     held_by_none[i] = False
     removed[i[held_by_none[j]]] = True

@@ -120,7 +120,8 @@ def capsules(seg: Segments, chord_error: float, roll: np.ndarray,
         sides = sides_for(seg.radius, chord_error)
     # as_original: manifold3d 4.0 gives every hull the same original ID (3.x gave each
     # its own), and the colours and the shared copies follow the IDs
-    return [m3d.Manifold.hull_points(capsule_points(a, b, float(r), int(k), float(q))).as_original()
+    return [m3d.Manifold.hull_points(capsule_points(a, b, float(r), int(k), float(q)))
+            .as_original()
             for a, b, r, k, q in zip(seg.start, seg.end, seg.radius, sides, roll)]
 
 
