@@ -101,7 +101,10 @@ def _package(meshes: Sequence[Mesh], colors: Sequence[np.ndarray | None],
     lib = wrapper.lib
     model = wrapper.CreateModel()
     model.SetUnit(lib3mf.ModelUnit.MilliMeter)
-    digest = hashlib.sha256(b"".join(m.vertices.tobytes() + m.faces.tobytes() for m in meshes))
+    digest = hashlib.sha256()
+    for m in meshes:  # the arrays' own buffers: copies of them were 0.1 s at 2M faces
+        digest.update(np.ascontiguousarray(m.vertices))
+        digest.update(np.ascontiguousarray(m.faces))
     digest.update(repr(palette).encode())
     # lib3mf would draw random UUIDs: derive them from the content so that the same
     # spec gives a byte-identical file.
