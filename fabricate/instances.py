@@ -170,21 +170,34 @@ def _tree(axiom: str, succ: dict[str, str], n: int) -> _Tree | None:
                                if placement(sym, k) else 0)
     if sum(nodes.get((c, n), 0) for c in axiom) >= MAX_NODES:
         return None  # known before walking them
-    keys: dict[tuple[str, int], int] = {}
-    key, s0, s1, parent = [-1], [0], [sum(count(c, n) for c in axiom)], [-1]
-    todo = [(0, axiom, n)]
-    while todo:
-        node, body, k = todo.pop()
-        off = s0[node]
+    def children(body: str, k: int) -> list[tuple[int, str, int]]:
+        """(offset, symbol, drawn) of the placements in ``body`` with k rewrites to go."""
+        out, off = [], 0
         for c in body:
             d = count(c, k)
             if placement(c, k):
-                key.append(keys.setdefault((c, k), len(keys)))
-                s0.append(off)
-                s1.append(off + d)
-                parent.append(node)
-                todo.append((len(key) - 1, succ[c], k - 1))
+                out.append((off, c, d))
             off += d
+        return out
+
+    # every placement of (sym, k) has the same children: read once (the flower n = 7
+    # has 19,532 placements of 7 kinds; walking each one's body took 0.13 s, 0.03 now)
+    made: dict[tuple[str, int], list[tuple[int, str, int]]] = {}
+    keys: dict[tuple[str, int], int] = {}
+    key, s0, s1, parent = [-1], [0], [sum(count(c, n) for c in axiom)], [-1]
+    todo = [(0, children(axiom, n), n)]
+    while todo:
+        node, kids, k = todo.pop()
+        off = s0[node]
+        for at, c, d in kids:
+            key.append(keys.setdefault((c, k), len(keys)))
+            s0.append(off + at)
+            s1.append(off + at + d)
+            parent.append(node)
+            sub = made.get((c, k))
+            if sub is None:
+                sub = made[(c, k)] = children(succ[c], k - 1)
+            todo.append((len(key) - 1, sub, k - 1))
     return _Tree(*(np.asarray(a, dtype=np.int64) for a in (key, s0, s1, parent)))
 
 
