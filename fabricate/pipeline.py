@@ -568,6 +568,7 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
         # fallback or a re-roll makes it again.
         section = _Once(exact, lambda: _section(parts, plate_parts, shared, copies, plan)[0])
         del exact
+        heap.release()  # what the section's union freed, before the whole allocates
         solid, info, mesh, v = _whole(section, copies, plan, tol, sources, cut, keep_solid,
                                       rho, on_whole)
         if v.ok:
