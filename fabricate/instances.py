@@ -170,6 +170,7 @@ def _tree(axiom: str, succ: dict[str, str], n: int) -> _Tree | None:
                                if placement(sym, k) else 0)
     if sum(nodes.get((c, n), 0) for c in axiom) >= MAX_NODES:
         return None  # known before walking them
+
     def children(body: str, k: int) -> list[tuple[int, str, int]]:
         """(offset, symbol, drawn) of the placements in ``body`` with k rewrites to go."""
         out, off = [], 0

@@ -354,7 +354,7 @@ def _runs(mm) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     motion = np.asarray(mm.run_transform, dtype=np.float64)
     # manifold3d 3.5 gives each run's 3 x 4 matrix column by column, (r, 4, 3);
     # 4.0 gives the matrices themselves, (r, 3, 4)
-    if motion.ndim == 3 and motion.shape[1:] == (3, 4):
+    if motion.shape[1:] == (3, 4):
         return run_ids, per_run, motion.transpose(0, 2, 1)
     return run_ids, per_run, motion.reshape(-1, 4, 3)
 

@@ -120,9 +120,12 @@ def test_run_transforms_read_the_same_from_either_manifold3d_layout():
     turned = np.flatnonzero(np.abs(motion[:, 3]).sum(axis=1) > 0)
     np.testing.assert_allclose(motion[turned[0]], [[0, 1, 0], [-1, 0, 0], [0, 0, 1], [10, 20, 30]],
                                atol=1e-12)
-    # manifold3d 3.5 hands them over column by column, (r, 4, 3); 4.0 as (r, 3, 4) matrices
-    for layout in (motion, motion.transpose(0, 2, 1)):
-        other = SimpleNamespace(run_original_id=mm.run_original_id, run_index=mm.run_index,
-                                run_transform=layout)
-        np.testing.assert_array_equal(_runs(other)[2], motion)
     assert per_run.sum() == np.asarray(mm.tri_verts).size // 3 and len(ids) == len(motion)
+    # that turn as each version hands it over (printed by 3.5.4 and 4.0.0): 3.5 column
+    # by column, (r, 4, 3); 4.0 the matrix itself, (r, 3, 4)
+    v35 = [[[0.0, 1, 0], [-1, 0, 0], [0, 0, 1], [10, 20, 30]]]
+    v40 = [[[0.0, -1, 0, 10], [1, 0, 0, 20], [0, 0, 1, 30]]]
+    for layout in (v35, v40):
+        other = SimpleNamespace(run_original_id=[7], run_index=[0, 36],
+                                run_transform=np.array(layout))
+        np.testing.assert_array_equal(_runs(other)[2], v35)
