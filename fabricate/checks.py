@@ -77,7 +77,8 @@ class Verification:
 
 def measure(mesh: Mesh, near: np.ndarray | None = None,
             then: Callable[[Topology], object] | None = None,
-            crossed: Callable[[], object] | None = None) -> Verification:
+            crossed: Callable[[], object] | None = None,
+            skip: np.ndarray | None = None) -> Verification:
     """Measure the topology, self-intersections and volume of ``mesh``.
 
     near : (k,) int64 face indices, optional
@@ -91,6 +92,10 @@ def measure(mesh: Mesh, near: np.ndarray | None = None,
         the topology's (the build's peak).
     crossed : called as soon as a crossing is found (once or more), while the
         tests go on: work started by ``then`` may stop there.
+    skip : (k,) int64 face indices, optional (without ``near``)
+        Faces not tested for self-intersections: the caller knows each can cross
+        only where faces that are tested cross (symmetry.mirrored). Where any are
+        found, every face is tested, so that all the crossing faces are reported.
     """
     if len(mesh.faces) == 0:
         return Verification(0, 0, 0, 0, 0, 0, 0.0, 0, 0, ())
@@ -105,14 +110,14 @@ def measure(mesh: Mesh, near: np.ndarray | None = None,
         # small: one after the other (two threads wanting the GIL for small numpy
         # steps trade it every 5 ms; 3,000 small fuzz builds took 15 % longer)
         topo = count()
-        crossing = _crossing(mesh, near, None, crossed)
+        crossing = _crossing(mesh, near, None, crossed, skip)
     else:
         # the topology (numpy, one core) is counted while pymeshlab tests the boxes:
         # it takes the first worker, the boxes the other and then both (flower n = 6:
         # 1.4 s of topology and 4.3 s of crossing tests one after the other)
         with ThreadPoolExecutor(_workers()) as pool:
             counted = pool.submit(count)
-            crossing = _crossing(mesh, near, pool, crossed)
+            crossing = _crossing(mesh, near, pool, crossed, skip)
             topo = counted.result()
     closed = topo.boundary_edges == 0 and topo.non_manifold_edges == 0
     return Verification(
@@ -260,16 +265,20 @@ def _workers() -> int:
 
 
 def _crossing(mesh: Mesh, near: np.ndarray | None, pool: ThreadPoolExecutor | None,
-              crossed: Callable[[], object] | None = None) -> np.ndarray:
+              crossed: Callable[[], object] | None = None,
+              skip: np.ndarray | None = None) -> np.ndarray:
     """(c,) int64 sorted faces that cross another (all faces, or ``near``'s region),
     tested in boxes on ``pool``'s threads (None: in one piece here); ``crossed()`` as
-    soon as any are found."""
+    soon as any are found. ``skip``: see :func:`measure`."""
+    tested = np.arange(len(mesh.faces))
+    if skip is not None and len(skip):
+        tested = np.setdiff1d(tested, skip, assume_unique=True)
     if near is not None:
         groups = [meeting_boxes(mesh, np.asarray(near, dtype=np.int64))]
     elif pool is None:
-        groups = [np.arange(len(mesh.faces))]
+        groups = [tested]
     else:  # pymeshlab lets go of the GIL, so boxes are tested in parallel
-        groups = _boxes(mesh, np.arange(len(mesh.faces)), BOXES_PER_WORKER * _workers())
+        groups = _boxes(mesh, tested, BOXES_PER_WORKER * _workers())
 
     def results() -> Iterator[np.ndarray]:
         if len(groups) == 1:
@@ -283,7 +292,10 @@ def _crossing(mesh: Mesh, near: np.ndarray | None, pool: ThreadPoolExecutor | No
         found.append(faces)
         if len(faces) and crossed is not None:
             crossed()
-    return np.unique(np.concatenate(found))
+    out = np.unique(np.concatenate(found))
+    if len(out) and near is None and len(tested) < len(mesh.faces):
+        return _crossing(mesh, None, pool)  # the skipped faces' crossings too
+    return out
 
 
 def _boxes(mesh: Mesh, faces: np.ndarray, n: int) -> list[np.ndarray]:

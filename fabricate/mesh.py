@@ -208,21 +208,23 @@ def from_manifold(solid: m3d.Manifold, sources: Sources | None = None, copies: i
 
 def from_pieces(core: m3d.Manifold, outer: m3d.Manifold, turns: np.ndarray, cut_id: int,
                 sources: Sources,
-                place: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> Mesh:
+                place: Callable[[np.ndarray, np.ndarray], np.ndarray]
+                ) -> tuple[Mesh, np.ndarray]:
     """The mesh of ``core`` with ``outer`` turned by each of ``turns`` (copies, 3, 3)
     placed against it (union.core, union.turns), moved by ``place(lo, hi)`` (3,) for
     its bounding box (lo, hi): what :func:`from_manifold` gives for the union of the
     whole, without the union. The faces both carry on the cut (``cut_id``) are left
     out; the cut's vertices are the same in both, as the same rotations made them,
     and weld the pieces into one surface (where they do not, the mesh is left open
-    and its checks say so).
+    and its checks say so). Also (f,) int64: the piece each face is of, -1 the core,
+    k the outer part turned by ``turns[k]`` (in the same order for every k).
 
     The copies are turned here, in numpy, as manifold3d turns them (union.turns):
     its rotated copies cost a transform and a mesh each (flower n = 6: 0.4 s of
     from_pieces' 1.1), for the same positions to the bit.
     """
     copies = len(turns)
-    verts, faces, source, section, seam = [], [], [], [], []
+    verts, faces, source, section, piece, seam = [], [], [], [], [], []
     offset = 0
 
     def pieces() -> Iterator[tuple]:
@@ -236,12 +238,13 @@ def from_pieces(core: m3d.Manifold, outer: m3d.Manifold, turns: np.ndarray, cut_
             src, sec = _run_meta(run_ids, motion @ turn.T, sources, copies, None)
             yield turned_points(v, turn), f, ids, np.repeat(src, per_run), np.repeat(sec, per_run)
 
-    for v, f, ids, src, sec in pieces():
+    for k, (v, f, ids, src, sec) in enumerate(pieces(), start=-1):
         keep = ids != cut_id
         verts.append(v)
         faces.append(f[keep] + offset)
         source.append(src[keep])
         section.append(sec[keep])
+        piece.append(np.full(int(np.count_nonzero(keep)), k, dtype=np.int64))
         seam.append(np.unique(f[~keep]) + offset)
         offset += len(v)
     # each list freed once joined: at 2M faces they are 100 MB, and this is the
@@ -254,10 +257,12 @@ def from_pieces(core: m3d.Manifold, outer: m3d.Manifold, turns: np.ndarray, cut_
     f = np.vstack(faces)
     del faces
     f = first[f]
-    src, sec = np.concatenate(source), np.concatenate(section)
-    del source, section
-    f, src, sec = _split_t_junctions(f, src, sec, snapped, np.unique(first[np.concatenate(seam)]))
-    return _compacted(snapped, f, src, sec)
+    src, sec, part = np.concatenate(source), np.concatenate(section), np.concatenate(piece)
+    del source, section, piece
+    f, src, sec, part = _split_t_junctions(f, snapped, np.unique(first[np.concatenate(seam)]),
+                                           src, sec, part)
+    keep = _proper(f)
+    return _compacted(snapped, f[keep], src[keep], sec[keep]), part[keep]
 
 
 def turned_points(v: np.ndarray, turn: np.ndarray) -> np.ndarray:
@@ -274,11 +279,11 @@ def turned_points(v: np.ndarray, turn: np.ndarray) -> np.ndarray:
 T_JUNCTION_REACH = 4 * GRID
 
 
-def _split_t_junctions(faces: np.ndarray, source: np.ndarray, section: np.ndarray,
-                       verts: np.ndarray, seam: np.ndarray
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _split_t_junctions(faces: np.ndarray, verts: np.ndarray, seam: np.ndarray,
+                       *per_face: np.ndarray) -> tuple[np.ndarray, ...]:
     """Faces (f, 3) of welded ``verts`` with every open edge between ``seam`` vertices
-    that passes through open seam vertices split there (with their source and section).
+    that passes through open seam vertices split there, and each of ``per_face``
+    (f,) arrays (source, section, ...) with the split faces' values their face's.
 
     The union of the copies' core cleans away vertices that lie on a straight stretch
     of the cut; the placed outer parts keep them. Their face is split at them, which
@@ -294,7 +299,7 @@ def _split_t_junctions(faces: np.ndarray, source: np.ndarray, section: np.ndarra
     cand = np.flatnonzero(on_seam[tail] & on_seam[head])
     open_ = cand[~np.isin(tail[cand] * nv + head[cand], head[cand] * nv + tail[cand])]
     if not len(open_):
-        return faces, source, section
+        return (faces, *per_face)
     loose = np.unique(np.concatenate([tail[open_], head[open_]]))
     p = verts[loose].astype(np.float64)
     split: dict[int, list[int]] = {}
@@ -309,14 +314,14 @@ def _split_t_junctions(faces: np.ndarray, source: np.ndarray, section: np.ndarra
             chain = [a] + loose[on][np.argsort(t[on])].tolist() + [b]
             split[face] = [x for i in range(len(chain) - 1) for x in (chain[i], chain[i + 1], o)]
     if not split:
-        return faces, source, section
+        return (faces, *per_face)
     old = np.fromiter(split, dtype=np.int64)
     new = [np.asarray(split[i], dtype=np.int64).reshape(-1, 3) for i in old.tolist()]
     owner = np.repeat(old, [len(n) for n in new])
     keep = np.ones(len(faces), dtype=bool)
     keep[old] = False
-    return (np.vstack([faces[keep]] + new), np.concatenate([source[keep], source[owner]]),
-            np.concatenate([section[keep], section[owner]]))
+    return (np.vstack([faces[keep]] + new),
+            *(np.concatenate([a[keep], a[owner]]) for a in per_face))
 
 
 def _snap(v: np.ndarray) -> np.ndarray:

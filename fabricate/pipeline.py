@@ -20,10 +20,10 @@ from typing import Any
 import numpy as np
 
 from . import (__version__, analysis, checks, colors, export, finish, heap, instances,
-               lsystem, materials, preview, reduce, report, solids, turtle, union)
+               lsystem, materials, preview, reduce, report, solids, symmetry, turtle, union)
 from .errors import FabricateError, GeometryError, SpecError
-from .mesh import (Mesh, Sources, built_behind, collapse_near, collapse_slivers, from_manifold,
-                   from_pieces)
+from .mesh import (GRID, Mesh, Sources, built_behind, collapse_near, collapse_slivers,
+                   from_manifold, from_pieces)
 from .profiles import Profile, Tolerances
 from .segments import Polygons, Segments, radial_copies, radial_polygons
 from .spec import MAX_ITERATIONS, Spec
@@ -670,30 +670,37 @@ def _placed(one, copies: int, radius: float, cut: float | None, tol: Tolerances,
     moves: list[tuple] = [("trim", cut)] if cut is not None else []
 
     def place(lo: np.ndarray, hi: np.ndarray) -> tuple:
-        moves.append(("translate", finish.bed_shift(lo, hi, tol.build_volume)))
+        x, y, z = finish.bed_shift(lo, hi, tol.build_volume)
+        # the axis on a grid point, where opposite copies come out exact reflections
+        # of each other (symmetry.mirrored); it moves the model by half a step at most
+        moves.append(("translate", (round(x / GRID) * GRID, round(y / GRID) * GRID, z)))
         return moves[-1][1]
 
-    mesh = from_pieces(core, outer, union.turns(copies), cut_id, sources, place)
+    mesh, piece = from_pieces(core, outer, union.turns(copies), cut_id, sources, place)
     del core, outer  # manifold3d holds about 450 bytes a triangle while they live
     heap.release()
+    skip = symmetry.mirrored(mesh, piece, copies, np.asarray(moves[-1][1][:2]),
+                             union.cut_radius(radius, copies) + union.MEET_MARGIN)
+    del piece
     info: dict[str, Any] = {
         "base": "flat" if cut is not None else "none", "orientation": (0, 0), "dropped": 0,
         "dropped_volume": 0.0, "ops": moves, "exact_solid": None,
         "core_radius": radius}
-    mesh, v, info["mended_faces"] = _mend(mesh, tol, ahead)
+    mesh, v, info["mended_faces"] = _mend(mesh, tol, ahead, skip)
     return (None, info, mesh, v) if v.ok else None
 
 
 def _mend(mesh: Mesh, tol: Tolerances,
-          ahead: Callable[[Mesh | None], None] | None = None
-          ) -> tuple[Mesh, checks.Verification, int]:
+          ahead: Callable[[Mesh | None], None] | None = None,
+          skip: np.ndarray | None = None) -> tuple[Mesh, checks.Verification, int]:
     """Measure ``mesh`` and mend what rounding to the grid left (fins, pinches, folds)
     in place, far cheaper than another union: vertices merged within MEND_RADII,
     each step kept only if it leaves fewer defects and no opening. Returns the mesh,
     its verification and how many defects went. ``ahead`` is called with ``mesh``
     while it is measured, once its topology is counted and found clean, and with
     None as soon as it is known to need mending (a crossing found, or any defect
-    once measured): it will not be the mesh returned."""
+    once measured): it will not be the mesh returned. ``skip``: faces the first
+    measure need not test for crossings (checks.measure)."""
     seen = threading.Event()  # a crossing, perhaps before the topology is counted
 
     def counted(topo: checks.Topology) -> None:
@@ -705,7 +712,7 @@ def _mend(mesh: Mesh, tol: Tolerances,
         if ahead is not None:
             ahead(None)
 
-    v = checks.measure(mesh, then=counted, crossed=crossed)
+    v = checks.measure(mesh, then=counted, crossed=crossed, skip=skip)
     if ahead is not None and not v.clean:  # whatever came first, it is not this mesh
         ahead(None)
     mended = 0

@@ -174,6 +174,12 @@ def core_radius(seg: Segments, copies: int) -> float:
 CUT_SIDES_PER_COPY = 16
 
 
+def cut_radius(radius: float, copies: int) -> float:
+    """The corners' distance from the axis of the polygon :func:`core` cuts along for
+    ``radius``: its sides reach past the disc, and nothing of the core lies farther."""
+    return float(radius / np.cos(np.pi / (CUT_SIDES_PER_COPY * copies)))
+
+
 def core(one: m3d.Manifold, copies: int, radius: float
          ) -> tuple[m3d.Manifold, m3d.Manifold, int]:
     """``one`` section split by a cylinder about z that holds the disc of ``radius``
@@ -183,9 +189,9 @@ def core(one: m3d.Manifold, copies: int, radius: float
     the core with each copy's outer part placed against it (mesh.from_pieces).
     """
     box = np.asarray(one.bounding_box(), dtype=np.float64)
-    sides = CUT_SIDES_PER_COPY * copies
-    r = radius / np.cos(np.pi / sides)  # the polygon's sides reach past the disc
-    cutter = m3d.Manifold.cylinder(float(box[5] - box[2] + 2.0), r, r, sides).translate(
+    r = cut_radius(radius, copies)
+    cutter = m3d.Manifold.cylinder(float(box[5] - box[2] + 2.0), r, r,
+                                   CUT_SIDES_PER_COPY * copies).translate(
         (0.0, 0.0, float(box[2] - 1.0))).as_original()
     inside, outside = one.split(cutter)
     if outside.status() != m3d.Error.NoError:

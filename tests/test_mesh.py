@@ -101,8 +101,9 @@ def test_an_edge_through_a_vertex_of_the_other_side_is_split_there():
     before = checks.topology(mesh_from(v, f))
     assert before.boundary_edges > 0
     n = len(f)
-    faces, source, section = _split_t_junctions(f, np.arange(n), np.zeros(n, np.int64),
-                                                v.astype(np.float32), np.array([a, b, len(v) - 1]))
+    faces, source, section = _split_t_junctions(f, v.astype(np.float32),
+                                                np.array([a, b, len(v) - 1]),
+                                                np.arange(n), np.zeros(n, np.int64))
     closed = mesh_from(v, faces)
     assert trimesh.Trimesh(v, faces, process=False).is_watertight  # as another reader sees it
     assert checks.topology(closed).boundary_edges == 0

@@ -186,10 +186,10 @@ def test_products_made_ahead_are_those_of_the_mesh_built(tmp_path, monkeypatch):
     mend = pipeline._mend
     started, stopped = [], []
 
-    def remade(mesh, tol, ahead=None):
+    def remade(mesh, tol, ahead=None, skip=None):
         spy = None if ahead is None else (
             lambda m: ((stopped if m is None else started).append(m), ahead(m)))
-        m, v, n = mend(mesh, tol, spy)
+        m, v, n = mend(mesh, tol, spy, skip)
         if ahead is None:
             return m, v, n
         return replace(m, faces=m.faces[::-1].copy(), source=m.source[::-1].copy(),

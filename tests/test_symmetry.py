@@ -1,0 +1,88 @@
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from fabricate import checks, pipeline, profiles, spec, symmetry
+from fabricate.mesh import GRID
+
+from conftest import mesh_from, paper_flower
+
+MK4 = profiles.load("prusa-mk4")
+
+
+@pytest.fixture(scope="module")
+def placed():
+    """What the build hands symmetry.mirrored for the paper's flower, six copies, and
+    the faces it skipped."""
+    seen = []
+    real = symmetry.mirrored
+
+    def spy(*args):
+        seen.append((args, real(*args)))
+        return seen[-1][1]
+
+    symmetry.mirrored = spy
+    try:
+        built = pipeline.build(spec.loads(paper_flower(3, 40.0, 0.6, copies=6)), MK4, None,
+                               preview_png=False)
+    finally:
+        symmetry.mirrored = real
+    assert built.report["self_intersecting_faces"] == 0 and len(seen) == 1
+    return seen[0]
+
+
+def _key(corners: np.ndarray) -> bytes:
+    """A face by its corners (3, 3), the same whichever corner it is read from."""
+    k = min(range(3), key=lambda i: tuple(corners[i]))
+    return np.roll(corners, -k, axis=0).tobytes()
+
+
+def test_each_skipped_face_is_the_exact_reflection_of_a_tested_one(placed):
+    (mesh, piece, copies, centre, clear), skipped = placed
+    # three of the six outer parts, all but their faces next to the core
+    assert 0.4 * len(mesh.faces) < len(skipped) < 0.5 * len(mesh.faces)
+    assert set(np.unique(piece[skipped]).tolist()) == {3, 4, 5}
+    assert np.all(np.round(2 * centre / GRID) * GRID == 2 * centre)
+    tested = np.setdiff1d(np.arange(len(mesh.faces)), skipped)
+    corners = mesh.vertices[mesh.faces]
+    have = {_key(c) for c in corners[tested]}
+    image = corners[skipped].copy()
+    image[:, :, :2] = 2 * centre - image[:, :, :2]
+    assert all(_key(c) in have for c in image)
+
+
+def test_skipped_faces_lie_beyond_every_face_of_the_core(placed):
+    (mesh, piece, copies, centre, clear), skipped = placed
+    xy = mesh.vertices[:, :2] - centre
+    core = np.unique(mesh.faces[piece == -1])
+    assert np.hypot(*xy[core].T).max() < clear
+    # no point of a face is nearer the axis than the nearest point of its box
+    box = xy[mesh.faces[skipped]]
+    nearest = np.clip(0.0, box.min(axis=1), box.max(axis=1))
+    assert np.hypot(*nearest.T).min() > clear
+
+
+def test_a_part_one_grid_step_off_its_reflection_is_tested(placed):
+    (mesh, piece, copies, centre, clear), skipped = placed
+    moved = mesh.vertices.copy()
+    moved[mesh.faces[np.flatnonzero(piece == 4)[100], 0], 0] += GRID
+    again = symmetry.mirrored(replace(mesh, vertices=moved), piece, copies, centre, clear)
+    assert set(np.unique(piece[again]).tolist()) == {3, 5}
+    assert np.array_equal(again, skipped[piece[skipped] != 4])
+
+
+def test_nothing_is_skipped_without_an_exact_half_turn(placed):
+    (mesh, piece, copies, centre, clear), _ = placed
+    assert not len(symmetry.mirrored(mesh, piece, copies, centre + GRID / 4, clear))
+    assert not len(symmetry.mirrored(mesh, np.where(piece == 5, 4, piece), 5, centre, clear))
+
+
+def test_a_crossing_among_the_tested_faces_reports_the_skipped_ones_too():
+    # two crossing pairs of triangles, each the other's reflection about (0, 0)
+    pair = np.array([[1, 0, 0], [3, 0, 0], [2, 2, 0],
+                     [2, 1, -1], [2, 1, 1], [2.5, 3, 0]], dtype=np.float64)
+    mirror = pair * np.array([-1.0, -1.0, 1.0])
+    mesh = mesh_from(np.vstack([pair, mirror]), [[0, 1, 2], [3, 4, 5], [6, 8, 7], [9, 11, 10]])
+    assert checks.measure(mesh).self_intersecting_faces == 4
+    assert checks.measure(mesh, skip=np.array([2, 3])).self_intersecting_faces == 4
