@@ -2,15 +2,17 @@
 
 The copies of a section are rounded to the grid each after its own rotation, so
 in general no two are congruent as written, and each must be tested for folds
-that rounding made. A half turn is the exception: p -> 2c - p maps the grid onto
-itself when 2c is on it, so where the copies come in opposite pairs (an even
-number of them), the outer part of copy k + copies/2 (mesh.from_pieces) comes
-out as the exact point reflection of copy k's, checked here coordinate by
-coordinate. Two faces of it cross where their reflections cross. A face of it
-can meet only faces of its own part: the outer parts of different copies lie
-MEET_MARGIN apart (union.core_radius), and the core lies within the cut's radius
-(union.cut_radius) of the axis. A face farther out than that need not be tested,
-as long as the faces of the reflected part are.
+that rounding made. Quarter and half turns are the exception: about an axis
+through a grid point they map the grid onto itself. Where the copies come in
+such turns of each other (a number of them divisible by 4, or by 2), the outer
+part of copy k + j copies/4 (mesh.from_pieces) comes out the exact image of
+copy k's, checked here coordinate by coordinate. Two faces of it cross where
+their images cross, and pymeshlab decides both alike: the turn only swaps and
+negates coordinates, which its sums and products of differences follow exactly.
+A face of an outer part can meet only faces of its own part: the outer parts of
+different copies lie MEET_MARGIN apart (union.core_radius), and the core lies
+within the cut's radius (union.cut_radius) of the axis. A face farther out than
+that need not be tested, as long as the faces of its image are.
 """
 
 from __future__ import annotations
@@ -20,39 +22,71 @@ import numpy as np
 from .mesh import Mesh, row_max, row_min
 
 
+def turn_step(copies: int) -> int:
+    """How many copies apart two copies are whose outer parts can come out exact
+    images of each other (a quarter or a half turn), or 0 where none can."""
+    if copies >= 4 and copies % 4 == 0:
+        return copies // 4
+    if copies >= 2 and copies % 2 == 0:
+        return copies // 2
+    return 0
+
+
 def mirrored(mesh: Mesh, piece: np.ndarray, copies: int, centre: np.ndarray,
              clear: float) -> np.ndarray:
-    """(k,) int64 sorted faces whose crossings, if any, are reflections of crossings
+    """(k,) int64 sorted faces whose crossings, if any, are images of crossings
     among the other faces (see the module's docstring).
 
     piece : (f,) int64
         Each face's piece as mesh.from_pieces numbers them: -1 the core, k the outer
         part of copy k, the faces of every outer part in the same order.
     centre : (2,) float64
-        Where the axis the copies turn about crosses the xy-plane; 2 ``centre`` must
-        lie on the grid for any part to come out reflected.
+        Where the axis the copies turn about (counter-clockwise, seen from +z)
+        crosses the xy-plane; it must lie on the grid for any part to come out an
+        exact image.
     clear : float
         A distance from the axis (mm) beyond which no face of the core reaches.
     """
-    if copies < 2 or copies % 2:
+    step = turn_step(copies)
+    if not step:
         return np.zeros(0, dtype=np.int64)
-    half = copies // 2
-    twice = 2.0 * np.asarray(centre, dtype=np.float64)
+    c = np.asarray(centre, dtype=np.float64)
     skipped = []
-    for k in range(half, copies):
-        mine, theirs = np.flatnonzero(piece == k), np.flatnonzero(piece == k - half)
-        if len(mine) != len(theirs):
+    for k in range(step, copies):
+        mine, theirs = np.flatnonzero(piece == k), np.flatnonzero(piece == k % step)
+        if not len(mine) or len(mine) != len(theirs):
             continue
-        corners = mesh.vertices[mesh.faces[mine]]  # (k, 3, 3)
-        image = mesh.vertices[mesh.faces[theirs]]
-        image[:, :, :2] = twice - image[:, :, :2]  # exact: grid values, 2 c on the grid
+        corners = _corners(mesh, mine)
+        image = _turned(_corners(mesh, theirs), c, k // step * 360 // (copies // step))
         if not np.array_equal(corners, image):
             continue
         del image
         # the nearest point of each face's box to the axis, in the xy-plane
         gap = []
         for axis in range(2):
-            x = corners[:, :, axis] - float(centre[axis])
+            x = corners[:, :, axis] - c[axis]
             gap.append(np.maximum(np.maximum(row_min(x), -row_max(x)), 0.0))
         skipped.append(mine[np.hypot(gap[0], gap[1]) > clear])
     return np.sort(np.concatenate(skipped)) if skipped else np.zeros(0, dtype=np.int64)
+
+
+def _corners(mesh: Mesh, faces: np.ndarray) -> np.ndarray:
+    """(k, 3, 3) float64 corners of ``faces`` (k,)."""
+    return np.take(mesh.vertices, np.take(mesh.faces, faces, axis=0), axis=0)
+
+
+def _turned(p: np.ndarray, centre: np.ndarray, degrees: int) -> np.ndarray:
+    """(..., 3) points ``p`` on the grid turned about the vertical axis through
+    ``centre`` (2,), on the grid, by 90, 180 or 270 ``degrees``: exactly, as the
+    differences and sums of grid values below 2^37 mm are."""
+    x, y = p[..., 0] - centre[0], p[..., 1] - centre[1]
+    out = p.copy()
+    if degrees == 90:
+        out[..., 0], out[..., 1] = centre[0] - y, centre[1] + x
+    elif degrees == 180:
+        out[..., 0], out[..., 1] = centre[0] - x, centre[1] - y
+    elif degrees == 270:
+        out[..., 0], out[..., 1] = centre[0] + y, centre[1] - x
+    else:
+        raise ValueError(f"turn by {degrees}°: only quarter and half turns are exact")
+    return out

@@ -11,10 +11,9 @@ from conftest import mesh_from, paper_flower
 MK4 = profiles.load("prusa-mk4")
 
 
-@pytest.fixture(scope="module")
-def placed():
-    """What the build hands symmetry.mirrored for the paper's flower, six copies, and
-    the faces it skipped."""
+def _placed(copies: int):
+    """What the build hands symmetry.mirrored for the paper's flower, and the faces
+    it skipped."""
     seen = []
     real = symmetry.mirrored
 
@@ -24,12 +23,17 @@ def placed():
 
     symmetry.mirrored = spy
     try:
-        built = pipeline.build(spec.loads(paper_flower(3, 40.0, 0.6, copies=6)), MK4, None,
-                               preview_png=False)
+        built = pipeline.build(spec.loads(paper_flower(3, 40.0, 0.6, copies=copies)), MK4,
+                               None, preview_png=False)
     finally:
         symmetry.mirrored = real
     assert built.report["self_intersecting_faces"] == 0 and len(seen) == 1
     return seen[0]
+
+
+@pytest.fixture(scope="module")
+def placed():
+    return _placed(6)
 
 
 def _key(corners: np.ndarray) -> bytes:
@@ -38,18 +42,36 @@ def _key(corners: np.ndarray) -> bytes:
     return np.roll(corners, -k, axis=0).tobytes()
 
 
+def _images_are_tested(mesh, skipped, centre, quarter_turns) -> bool:
+    """Every skipped face, turned back clockwise by ``quarter_turns`` (per face), is
+    a tested face, to the bit."""
+    tested = np.setdiff1d(np.arange(len(mesh.faces)), skipped)
+    corners = mesh.vertices[mesh.faces]
+    have = {_key(c) for c in corners[tested]}
+    image = corners[skipped].copy()
+    for _ in range(3):
+        turn = quarter_turns > 0
+        x, y = image[turn, :, 0] - centre[0], image[turn, :, 1] - centre[1]
+        image[turn, :, 0], image[turn, :, 1] = centre[0] + y, centre[1] - x
+        quarter_turns = quarter_turns - 1
+    return all(_key(c) in have for c in image)
+
+
 def test_each_skipped_face_is_the_exact_reflection_of_a_tested_one(placed):
     (mesh, piece, copies, centre, clear), skipped = placed
     # three of the six outer parts, all but their faces next to the core
     assert 0.4 * len(mesh.faces) < len(skipped) < 0.5 * len(mesh.faces)
     assert set(np.unique(piece[skipped]).tolist()) == {3, 4, 5}
-    assert np.all(np.round(2 * centre / GRID) * GRID == 2 * centre)
-    tested = np.setdiff1d(np.arange(len(mesh.faces)), skipped)
-    corners = mesh.vertices[mesh.faces]
-    have = {_key(c) for c in corners[tested]}
-    image = corners[skipped].copy()
-    image[:, :, :2] = 2 * centre - image[:, :, :2]
-    assert all(_key(c) in have for c in image)
+    assert np.all(np.round(centre / GRID) * GRID == centre)
+    assert _images_are_tested(mesh, skipped, centre, np.full(len(skipped), 2))
+
+
+def test_with_four_copies_three_quarters_are_turned_images():
+    (mesh, piece, copies, centre, clear), skipped = _placed(4)
+    assert 0.6 * len(mesh.faces) < len(skipped) < 0.75 * len(mesh.faces)
+    assert set(np.unique(piece[skipped]).tolist()) == {1, 2, 3}
+    assert _images_are_tested(mesh, skipped, centre, piece[skipped])
+    assert not _images_are_tested(mesh, skipped, centre, 4 - piece[skipped])
 
 
 def test_skipped_faces_lie_beyond_every_face_of_the_core(placed):
@@ -74,7 +96,7 @@ def test_a_part_one_grid_step_off_its_reflection_is_tested(placed):
 
 def test_nothing_is_skipped_without_an_exact_half_turn(placed):
     (mesh, piece, copies, centre, clear), _ = placed
-    assert not len(symmetry.mirrored(mesh, piece, copies, centre + GRID / 4, clear))
+    assert not len(symmetry.mirrored(mesh, piece, copies, centre + GRID, clear))
     assert not len(symmetry.mirrored(mesh, np.where(piece == 5, 4, piece), 5, centre, clear))
 
 
