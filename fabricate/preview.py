@@ -12,7 +12,7 @@ import io
 import numpy as np
 from PIL import Image
 
-from .mesh import Mesh, areas_normals, row_max, row_min
+from .mesh import Mesh, areas_normals, chunks, row_max, row_min
 
 BACKGROUND = (246, 246, 242)
 
@@ -39,20 +39,25 @@ def render(mesh: Mesh, face_rgb: np.ndarray, size: tuple[int, int] = (800, 600),
     light = -view + 0.6 * up + 0.3 * right
     light /= np.linalg.norm(light)
     zbuf, nearest = _buffers(w * ss, h * ss)
-    rgb = np.empty((len(mesh.faces), 3), dtype=np.uint8)
     # a chunk of faces at a time: the per-face arrays of all of them at once were the
     # build's peak memory (flower n = 5: +224 MB for 613k faces)
-    for part, faces, tri in mesh.corner_chunks():
-        _, n = areas_normals(tri)
-        shade = 0.35 + 0.65 * np.clip(n @ light, 0.0, 1.0)
-        rgb[part] = np.clip(face_rgb[part].astype(np.float64) * shade[:, None], 0,
-                            255).astype(np.uint8)
-        facing = np.flatnonzero(n @ view < 0)
+    for part in chunks(len(mesh.faces)):
+        faces = mesh.faces[part]
+        # facing the camera: turning clockwise on the screen (y runs down), which is
+        # n . view < 0 for the face's outward normal n
+        x, y = px[faces], py[faces]
+        turn = (x[:, 1] - x[:, 0]) * (y[:, 2] - y[:, 0]) - (x[:, 2] - x[:, 0]) * (y[:, 1] - y[:, 0])
+        facing = np.flatnonzero(turn < 0)
         _draw(px, py, depth, faces[facing], part.start + facing, zbuf, nearest, w * ss, h * ss)
     pixels = np.empty((h * ss, w * ss, 3), dtype=np.uint8)
     pixels[:] = BACKGROUND
-    hit = nearest >= 0
-    pixels.reshape(-1, 3)[hit] = rgb[nearest[hit]]
+    hit = np.flatnonzero(nearest >= 0)
+    # shaded only where seen: most faces of a large mesh are hidden or below a pixel
+    seen, which = np.unique(nearest[hit], return_inverse=True)
+    _, n = areas_normals(np.take(mesh.vertices, mesh.faces[seen], axis=0))
+    shade = 0.35 + 0.65 * np.clip(n @ light, 0.0, 1.0)
+    rgb = np.clip(face_rgb[seen].astype(np.float64) * shade[:, None], 0, 255).astype(np.uint8)
+    pixels.reshape(-1, 3)[hit] = rgb[which.reshape(-1)]
     img = Image.fromarray(pixels, "RGB")
     img = img.resize((w, h), Image.LANCZOS)
     buf = io.BytesIO()
@@ -81,13 +86,17 @@ def _draw(px: np.ndarray, py: np.ndarray, depth: np.ndarray, faces: np.ndarray,
     plane across the face. A Python loop per face (Pillow's polygon) cost 5 s at 2M
     faces, most of them smaller than a pixel.
     """
-    x, y, z = px[faces], py[faces], depth[faces]
+    y = py[faces]
     top = np.maximum(np.ceil(row_min(y) - 0.5), 0).astype(np.int64)
     bottom = np.minimum(np.floor(row_max(y) - 0.5), h - 1).astype(np.int64)
+    # only faces across a row of pixel centres go on (at 2M faces most lie between two)
+    across = np.flatnonzero(bottom >= top)
+    faces, ids, y, top, bottom = faces[across], ids[across], y[across], top[across], bottom[across]
+    x, z = px[faces], depth[faces]
     ex1, ey1 = x[:, 1] - x[:, 0], y[:, 1] - y[:, 0]
     ex2, ey2 = x[:, 2] - x[:, 0], y[:, 2] - y[:, 0]
     area2 = ex1 * ey2 - ex2 * ey1
-    drawn = np.flatnonzero((bottom >= top) & (area2 != 0))
+    drawn = np.flatnonzero(area2 != 0)
     safe = np.where(area2 != 0, area2, 1.0)
     # depth = z0 + zx (x - x0) + zy (y - y0), from the barycentric coordinates
     dz1, dz2 = z[:, 1] - z[:, 0], z[:, 2] - z[:, 0]
