@@ -136,6 +136,10 @@ def _package(meshes: Sequence[Mesh], colors: Sequence[np.ndarray | None],
             wrapper.checkError(obj, lib.lib3mf_meshobject_setalltriangleproperties(
                 obj._handle, ctypes.c_uint64(len(faces)), pbuf))
             obj.SetObjectLevelProperty(group.GetResourceID(), int(pid[0]) if len(pid) else prop_ids[0])
+            del pbuf, props, pid
+        # lib3mf holds its own copies: ours would live through the write (flower n = 7:
+        # 76 MB)
+        del vbuf, fbuf, verts, faces
         obj.SetUUID(ident(f"object {k}"))
         objects.append(obj)
     meta = model.GetMetaDataGroup()
