@@ -94,7 +94,7 @@ def measure(mesh: Mesh, near: np.ndarray | None = None,
         tests go on: work started by ``then`` may stop there.
     skip : (k,) int64 face indices, optional (without ``near``)
         Faces not tested for self-intersections: the caller knows each can cross
-        only where faces that are tested cross (symmetry.mirrored). Where any are
+        only where faces that are tested cross (symmetry.covered). Where any are
         found, every face is tested, so that all the crossing faces are reported.
     """
     if len(mesh.faces) == 0:

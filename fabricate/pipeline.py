@@ -672,14 +672,14 @@ def _placed(one, copies: int, radius: float, cut: float | None, tol: Tolerances,
     def place(lo: np.ndarray, hi: np.ndarray) -> tuple:
         x, y, z = finish.bed_shift(lo, hi, tol.build_volume)
         # the axis on a grid point, where opposite copies come out exact reflections
-        # of each other (symmetry.mirrored); it moves the model by half a step at most
+        # of each other (symmetry.covered); it moves the model by half a step at most
         moves.append(("translate", (round(x / GRID) * GRID, round(y / GRID) * GRID, z)))
         return moves[-1][1]
 
     mesh, piece = from_pieces(core, outer, union.turns(copies), cut_id, sources, place)
     del core, outer  # manifold3d holds about 450 bytes a triangle while they live
     heap.release()
-    skip = symmetry.mirrored(mesh, piece, copies, np.asarray(moves[-1][1][:2]),
+    skip = symmetry.covered(mesh, piece, copies, np.asarray(moves[-1][1][:2]),
                              union.cut_radius(radius, copies) + union.MEET_MARGIN)
     del piece
     info: dict[str, Any] = {

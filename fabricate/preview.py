@@ -89,7 +89,8 @@ def _draw(px: np.ndarray, py: np.ndarray, depth: np.ndarray, faces: np.ndarray,
     y = py[faces]
     top = np.maximum(np.ceil(row_min(y) - 0.5), 0).astype(np.int64)
     bottom = np.minimum(np.floor(row_max(y) - 0.5), h - 1).astype(np.int64)
-    # only faces across a row of pixel centres go on (at 2M faces most lie between two)
+    # only faces across a row of pixel centres go on (on a small picture of a large
+    # mesh, most lie between two)
     across = np.flatnonzero(bottom >= top)
     faces, ids, y, top, bottom = faces[across], ids[across], y[across], top[across], bottom[across]
     x, z = px[faces], depth[faces]

@@ -32,10 +32,11 @@ def turn_step(copies: int) -> int:
     return 0
 
 
-def mirrored(mesh: Mesh, piece: np.ndarray, copies: int, centre: np.ndarray,
+def covered(mesh: Mesh, piece: np.ndarray, copies: int, centre: np.ndarray,
              clear: float) -> np.ndarray:
-    """(k,) int64 sorted faces whose crossings, if any, are images of crossings
-    among the other faces (see the module's docstring).
+    """(k,) int64 sorted faces whose self-intersection test the other faces' covers:
+    each crosses a face only where their exact images among the others cross (see
+    the module's docstring).
 
     piece : (f,) int64
         Each face's piece as mesh.from_pieces numbers them: -1 the core, k the outer

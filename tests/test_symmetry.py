@@ -12,21 +12,21 @@ MK4 = profiles.load("prusa-mk4")
 
 
 def _placed(copies: int):
-    """What the build hands symmetry.mirrored for the paper's flower, and the faces
+    """What the build hands symmetry.covered for the paper's flower, and the faces
     it skipped."""
     seen = []
-    real = symmetry.mirrored
+    real = symmetry.covered
 
     def spy(*args):
         seen.append((args, real(*args)))
         return seen[-1][1]
 
-    symmetry.mirrored = spy
+    symmetry.covered = spy
     try:
         built = pipeline.build(spec.loads(paper_flower(3, 40.0, 0.6, copies=copies)), MK4,
                                None, preview_png=False)
     finally:
-        symmetry.mirrored = real
+        symmetry.covered = real
     assert built.report["self_intersecting_faces"] == 0 and len(seen) == 1
     return seen[0]
 
@@ -89,22 +89,22 @@ def test_a_part_one_grid_step_off_its_reflection_is_tested(placed):
     (mesh, piece, copies, centre, clear), skipped = placed
     moved = mesh.vertices.copy()
     moved[mesh.faces[np.flatnonzero(piece == 4)[100], 0], 0] += GRID
-    again = symmetry.mirrored(replace(mesh, vertices=moved), piece, copies, centre, clear)
+    again = symmetry.covered(replace(mesh, vertices=moved), piece, copies, centre, clear)
     assert set(np.unique(piece[again]).tolist()) == {3, 5}
     assert np.array_equal(again, skipped[piece[skipped] != 4])
 
 
 def test_nothing_is_skipped_without_an_exact_half_turn(placed):
     (mesh, piece, copies, centre, clear), _ = placed
-    assert not len(symmetry.mirrored(mesh, piece, copies, centre + GRID, clear))
-    assert not len(symmetry.mirrored(mesh, np.where(piece == 5, 4, piece), 5, centre, clear))
+    assert not len(symmetry.covered(mesh, piece, copies, centre + GRID, clear))
+    assert not len(symmetry.covered(mesh, np.where(piece == 5, 4, piece), 5, centre, clear))
 
 
 def test_a_crossing_among_the_tested_faces_reports_the_skipped_ones_too():
-    # two crossing pairs of triangles, each the other's reflection about (0, 0)
+    # two crossing pairs of triangles, each the other turned half a turn about z
     pair = np.array([[1, 0, 0], [3, 0, 0], [2, 2, 0],
                      [2, 1, -1], [2, 1, 1], [2.5, 3, 0]], dtype=np.float64)
-    mirror = pair * np.array([-1.0, -1.0, 1.0])
-    mesh = mesh_from(np.vstack([pair, mirror]), [[0, 1, 2], [3, 4, 5], [6, 8, 7], [9, 11, 10]])
+    turned = pair * np.array([-1.0, -1.0, 1.0])
+    mesh = mesh_from(np.vstack([pair, turned]), [[0, 1, 2], [3, 4, 5], [6, 7, 8], [9, 10, 11]])
     assert checks.measure(mesh).self_intersecting_faces == 4
     assert checks.measure(mesh, skip=np.array([2, 3])).self_intersecting_faces == 4
