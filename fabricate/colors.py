@@ -62,7 +62,14 @@ def compact(keys: np.ndarray, limit: int | None = None) -> tuple[np.ndarray, np.
 
     Returns (indices per triangle, the original key of each index, how many were merged).
     """
-    uniq, idx = np.unique(keys, return_inverse=True)
+    keys = np.asarray(keys, dtype=np.int64)
+    if len(keys) and 0 <= keys.min() and keys.max() <= len(keys):
+        # keys are depths, colour indices or sections: counted, not sorted (2.3M
+        # triangles: 0.26 s for np.unique, 0.01 s this way)
+        present = np.bincount(keys) > 0
+        uniq, idx = np.flatnonzero(present), (np.cumsum(present) - 1)[keys]
+    else:
+        uniq, idx = np.unique(keys, return_inverse=True)
     merged = 0
     if limit is not None and len(uniq) > limit:
         merged = len(uniq) - limit

@@ -11,7 +11,7 @@ import pytest
 from PIL import Image
 from typer.testing import CliRunner
 
-from fabricate import pipeline, profiles, spec, turtle
+from fabricate import colors, pipeline, profiles, spec, turtle
 from fabricate.cli import app
 from fabricate.segments import radial_copies
 
@@ -191,3 +191,14 @@ def test_palette_is_validated():
         spec.loads(flower(1, "depth") + 'palette = ["#00ff00", "green"]\n')
     with pytest.raises(SpecError, match=r"output\.color_by: 'level' is not one of"):
         spec.loads(flower(1, "level"))
+
+
+@pytest.mark.parametrize("low, high", [(0, 8), (3, 40), (-5, 5), (0, 10 ** 12)])
+def test_compact_numbers_the_keys_in_increasing_order(low, high):
+    keys = np.random.default_rng(high).integers(low, high, 5000)
+    uniq, idx = np.unique(keys, return_inverse=True)
+    got, got_keys, merged = colors.compact(keys)
+    assert np.array_equal(got, idx) and np.array_equal(got_keys, uniq) and merged == 0
+    got, got_keys, merged = colors.compact(keys, limit=3)
+    assert np.array_equal(got, np.minimum(idx, 2)) and np.array_equal(got_keys, uniq[:3])
+    assert merged == len(uniq) - 3
