@@ -138,7 +138,7 @@ def _package(meshes: Sequence[Mesh], colors: Sequence[np.ndarray | None],
             obj.SetObjectLevelProperty(group.GetResourceID(), int(pid[0]) if len(pid) else prop_ids[0])
             del pbuf, props, pid
         # lib3mf holds its own copies: ours would live through the write (flower n = 7:
-        # 76 MB)
+        # 85 MB)
         del vbuf, fbuf, verts, faces
         obj.SetUUID(ident(f"object {k}"))
         objects.append(obj)

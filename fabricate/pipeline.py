@@ -671,8 +671,9 @@ def _placed(one, copies: int, radius: float, cut: float | None, tol: Tolerances,
 
     def place(lo: np.ndarray, hi: np.ndarray) -> tuple:
         x, y, z = finish.bed_shift(lo, hi, tol.build_volume)
-        # the axis on a grid point, where opposite copies come out exact reflections
-        # of each other (symmetry.covered); it moves the model by half a step at most
+        # the axis on a grid point, where copies a half or quarter turn apart come out
+        # exact images of each other (symmetry.covered); it moves the model by half a
+        # grid step at most
         moves.append(("translate", (round(x / GRID) * GRID, round(y / GRID) * GRID, z)))
         return moves[-1][1]
 
