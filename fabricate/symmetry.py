@@ -9,10 +9,11 @@ part of copy k + j copies/4 (mesh.from_pieces) comes out the exact image of
 copy k's, checked here coordinate by coordinate. Two faces of it cross where
 their images cross, and pymeshlab decides both alike: the turn only swaps and
 negates coordinates, which its sums and products of differences follow exactly.
-A face of an outer part can meet only faces of its own part: the outer parts of
-different copies lie MEET_MARGIN apart (union.core_radius), and the core lies
-within the cut's radius (union.cut_radius) of the axis. A face farther out than
-that need not be tested, as long as the faces of its image are.
+A face of an outer part farther from the axis than the cut's radius
+(union.cut_radius), which no face of the core reaches past, can meet only faces
+of its own part, as the outer parts of different copies lie MEET_MARGIN apart
+(union.core_radius): it need not be tested, as long as the faces of its image
+are.
 """
 
 from __future__ import annotations
