@@ -317,30 +317,34 @@ class _Products:
     of two cores idle, and numpy and lib3mf let go of the GIL (flower n = 6: 0.7 s
     of preview and 2.7 s of 3MF, otherwise after the checks). :meth:`of` gives
     those of the mesh built, starting them again where mending or a re-roll changed
-    the mesh; work for a mesh left behind stops at its next step.
+    the mesh; work for a mesh left behind stops at its next step. Started only then,
+    after the checks, the preview is drawn on a second thread and the 3MF's thumbnail
+    drawn small for it, so that the 3MF, the longest of them, waits for neither.
     """
 
     def __init__(self, spec: Spec, spec_hash: str, seg: Segments, poly: Polygons, png: bool,
                  threemf: bool) -> None:
         self._pool, self._spec, self._hash = ThreadPoolExecutor(1), spec, spec_hash
+        self._drawing = ThreadPoolExecutor(1)
         self._seg, self._poly, self._png, self._threemf = seg, poly, png, threemf
         self._mesh: Mesh | None = None
         self._made: _Made | None = None
 
     def start(self, mesh: Mesh | None, plate_owner: np.ndarray,
-              parts: list[tuple[int, Mesh]] | None = None) -> None:
+              parts: list[tuple[int, Mesh]] | None = None, after: bool = False) -> None:
         """Make the products of ``mesh`` (``plate_owner``: see solids.plates; ``parts``:
-        the multi-material 3MF's, or None); None: stop making those started last."""
+        the multi-material 3MF's, or None; ``after``: the checks are done); None: stop
+        making those started last."""
         self._mesh = mesh
         self._made = made = None if mesh is None else _Made(Future(), Future(), Future())
         if mesh is not None:
-            self._pool.submit(self._make, mesh, plate_owner, parts, made)
+            self._pool.submit(self._make, mesh, plate_owner, parts, made, after)
 
     def of(self, mesh: Mesh, plate_owner: np.ndarray,
            parts: list[tuple[int, Mesh]] | None = None) -> _Made:
         """The products of ``mesh``: those made ahead if they are its, else started now."""
         if self._mesh is not mesh or self._made is None:
-            self.start(mesh, plate_owner, parts)
+            self.start(mesh, plate_owner, parts, after=True)
         assert self._made is not None
         return self._made
 
@@ -348,10 +352,12 @@ class _Products:
         """Make nothing more (the build is done or failed); wait for the thread."""
         self._mesh = self._made = None
         self._pool.shutdown(wait=True)
+        self._drawing.shutdown(wait=True)
 
     def _make(self, mesh: Mesh, plate_owner: np.ndarray,
-              parts: list[tuple[int, Mesh]] | None, made: _Made) -> None:
+              parts: list[tuple[int, Mesh]] | None, made: _Made, after: bool) -> None:
         spec = self._spec
+        mine = [made.colours, made.png, made.threemf]  # the futures set on this thread
         try:
             if self._mesh is not mesh:
                 return
@@ -362,18 +368,32 @@ class _Products:
             made.colours.set_result((tri_color, color_keys, palette))
             if self._mesh is not mesh:
                 return
-            png = None
-            if self._png:
-                png = preview.render(mesh, np.asarray(palette, dtype=np.uint8)[tri_color])
-            made.png.set_result(png)
+            rgb = np.asarray(palette, dtype=np.uint8)[tri_color]
+            thumb = None
+            if self._png and self._threemf and after:
+                # nothing else runs now: drawn side by side, the preview and the 3MF
+                # share the cores (ABOP 1.24a n = 6: 10.3 -> 9.9 s)
+                mine.remove(made.png)
+                self._drawing.submit(self._draw, mesh, rgb, made)
+                thumb = preview.thumbnail_of(mesh, rgb)
+            else:
+                png = preview.render(mesh, rgb) if self._png else None
+                made.png.set_result(png)
+                thumb = preview.thumbnail(png) if png and self._threemf else None
             if self._mesh is not mesh:
                 return
-            made.threemf.set_result(_threemf(spec, mesh, tri_color, palette, parts, png,
+            made.threemf.set_result(_threemf(spec, mesh, tri_color, palette, parts, thumb,
                                              self._hash) if self._threemf else None)
         except BaseException as e:  # raised where the build asks for the product
-            for f in (made.colours, made.png, made.threemf):
+            for f in mine:
                 if not f.done():
                     f.set_exception(e)
+
+    def _draw(self, mesh: Mesh, rgb: np.ndarray, made: _Made) -> None:
+        try:
+            made.png.set_result(preview.render(mesh, rgb))
+        except BaseException as e:
+            made.png.set_exception(e)
 
 
 def _files(spec: Spec, out_dir: Path, mesh: Mesh, png: bytes | None,
@@ -391,10 +411,11 @@ def _files(spec: Spec, out_dir: Path, mesh: Mesh, png: bytes | None,
 
 
 def _threemf(spec: Spec, mesh: Mesh, tri_color: np.ndarray, palette: list[tuple[int, int, int]],
-             parts: list[tuple[int, Mesh]] | None, png: bytes | None, spec_hash: str) -> bytearray:
-    """The 3MF's bytes: the mesh with its triangle colours, or one part per colour."""
+             parts: list[tuple[int, Mesh]] | None, thumb: bytes | None,
+             spec_hash: str) -> bytearray:
+    """The 3MF's bytes: the mesh with its triangle colours, or one part per colour,
+    with ``thumb`` (PNG) as its thumbnail."""
     meta = {"Application": f"fabricate {__version__}", "spec_sha256": spec_hash}
-    thumb = preview.thumbnail(png) if png else None
     if parts is not None:
         # part colours are colour keys: the palette indexes them directly
         return export.threemf_parts_bytes([m for _, m in parts], [k for k, _ in parts],

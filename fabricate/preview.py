@@ -146,6 +146,20 @@ def thumbnail(png: bytes, size: tuple[int, int] = (256, 256)) -> bytes:
     """The picture shrunk onto a square canvas, as 3MF package thumbnails are shown."""
     img = Image.open(io.BytesIO(png)).convert("RGB")
     img.thumbnail(size, Image.LANCZOS)
+    return _on_canvas(img, size)
+
+
+def thumbnail_of(mesh: Mesh, face_rgb: np.ndarray, size: tuple[int, int] = (256, 256),
+                 picture: tuple[int, int] = (800, 600)) -> bytes:
+    """:func:`thumbnail` of the :func:`render` of ``picture``'s size, drawn small
+    rather than shrunk from it, without waiting for the picture."""
+    scale = min(size[0] / picture[0], size[1] / picture[1])
+    w, h = max(1, round(picture[0] * scale)), max(1, round(picture[1] * scale))
+    return _on_canvas(Image.open(io.BytesIO(render(mesh, face_rgb, (w, h)))), size)
+
+
+def _on_canvas(img: Image.Image, size: tuple[int, int]) -> bytes:
+    """PNG bytes of ``img`` centred on a background canvas of ``size``."""
     canvas = Image.new("RGB", size, BACKGROUND)
     canvas.paste(img, ((size[0] - img.width) // 2, (size[1] - img.height) // 2))
     buf = io.BytesIO()
