@@ -349,7 +349,7 @@ class _Products:
         return self._made
 
     def close(self) -> None:
-        """Make nothing more (the build is done or failed); wait for the thread."""
+        """Make nothing more (the build is done or failed); wait for the threads."""
         self._mesh = self._made = None
         self._pool.shutdown(wait=True)
         self._drawing.shutdown(wait=True)
@@ -369,10 +369,9 @@ class _Products:
             if self._mesh is not mesh:
                 return
             rgb = np.asarray(palette, dtype=np.uint8)[tri_color]
-            thumb = None
             if self._png and self._threemf and after:
                 # nothing else runs now: drawn side by side, the preview and the 3MF
-                # share the cores (ABOP 1.24a n = 6: 10.3 -> 9.9 s)
+                # share the cores (ABOP 1.24a n = 6: 9.75 -> 9.39 s)
                 mine.remove(made.png)
                 self._drawing.submit(self._draw, mesh, rgb, made)
                 thumb = preview.thumbnail_of(mesh, rgb)
