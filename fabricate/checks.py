@@ -271,14 +271,14 @@ def _crossing(mesh: Mesh, near: np.ndarray | None, pool: ThreadPoolExecutor | No
     tested in boxes on ``pool``'s threads (None: in one piece here); ``crossed()`` as
     soon as any are found. ``skip``: see :func:`measure`."""
     tested = np.arange(len(mesh.faces))
-    if skip is not None and len(skip):
-        tested = np.setdiff1d(tested, skip, assume_unique=True)
     if near is not None:
         groups = [meeting_boxes(mesh, np.asarray(near, dtype=np.int64))]
-    elif pool is None:
-        groups = [tested]
-    else:  # pymeshlab lets go of the GIL, so boxes are tested in parallel
-        groups = _boxes(mesh, tested, BOXES_PER_WORKER * _workers())
+    else:
+        if skip is not None and len(skip):
+            tested = np.setdiff1d(tested, skip, assume_unique=True)
+        # pymeshlab lets go of the GIL, so boxes are tested in parallel
+        groups = [tested] if pool is None else _boxes(mesh, tested,
+                                                      BOXES_PER_WORKER * _workers())
 
     def results() -> Iterator[np.ndarray]:
         if len(groups) == 1:

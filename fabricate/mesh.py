@@ -261,8 +261,7 @@ def from_pieces(core: m3d.Manifold, outer: m3d.Manifold, turns: np.ndarray, cut_
     del source, section, piece
     f, src, sec, part = _split_t_junctions(f, snapped, np.unique(first[np.concatenate(seam)]),
                                            src, sec, part)
-    keep = _proper(f)
-    return _compacted(snapped, f[keep], src[keep], sec[keep]), part[keep]
+    return _compacted(snapped, f, src, sec, part)
 
 
 def turned_points(v: np.ndarray, turn: np.ndarray) -> np.ndarray:
@@ -403,7 +402,7 @@ def weld(verts: np.ndarray, faces: np.ndarray, source: np.ndarray | None = None,
     source = np.full(f, -1, dtype=np.int64) if source is None else source
     section = np.zeros(f, dtype=np.int64) if section is None else section
     verts, first = _merge_equal(verts)
-    return _compacted(verts, first[np.asarray(faces, dtype=np.int64)], source, section)
+    return _compacted(verts, first[np.asarray(faces, dtype=np.int64)], source, section)[0]
 
 
 def _merge_equal(verts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -414,13 +413,15 @@ def _merge_equal(verts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _compacted(verts: np.ndarray, faces: np.ndarray, source: np.ndarray,
-               section: np.ndarray) -> Mesh:
-    """The Mesh of welded ``faces`` without the ones that collapsed or the unused vertices."""
+               section: np.ndarray, *per_face: np.ndarray) -> tuple:
+    """The Mesh of welded ``faces`` without the ones that collapsed or the unused
+    vertices, and each of ``per_face`` (f,) without those faces."""
     keep = _proper(faces)
     if not keep.all():
         faces, source, section = faces[keep], source[keep], section[keep]
+        per_face = tuple(a[keep] for a in per_face)
     used, faces = compact(faces, len(verts))
-    return Mesh(verts[used].astype(np.float64), faces, source, section)
+    return (Mesh(verts[used].astype(np.float64), faces, source, section), *per_face)
 
 
 def _first_equal(verts: np.ndarray) -> np.ndarray:
