@@ -13,7 +13,6 @@ from __future__ import annotations
 import struct
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from xml.sax.saxutils import escape, quoteattr
 
 import numpy as np
 from isal import isal_zlib
@@ -114,6 +113,16 @@ def _metadata(name: str, value: str) -> str:
     return f"<metadata name={quoteattr(name)}>{escape(value)}</metadata>\n"
 
 
+def escape(text: str) -> str:
+    """``text`` as XML character data (xml.sax.saxutils's import pulls in urllib: 25 ms)."""
+    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+
+
+def quoteattr(text: str) -> str:
+    """``text`` as a double-quoted XML attribute value."""
+    return '"' + escape(text).replace('"', "&quot;") + '"'
+
+
 def _object(ident: int, name: str, part: Part, colours: int) -> Iterator[bytes]:
     """The XML of one mesh object, a chunk of rows at a time; ``colours``: the
     palette's size, 0 without colour."""
@@ -179,11 +188,12 @@ def _rows(parts: list, k: int) -> bytes:
     return np.concatenate(cs, axis=1)[np.concatenate(ks, axis=1)].tobytes()
 
 
+_FOUR = np.arange(10_000)
 # the ASCII digits of 0000..9999, four bytes each
-_DIGITS4 = np.frombuffer("".join(f"{i:04d}" for i in range(10_000)).encode(),
-                         dtype=np.uint32)
-_TRAILING4 = np.array([4] + [len(str(i)) - len(str(i).rstrip("0")) for i in range(1, 10_000)],
-                      dtype=np.int64)  # trailing zeros of 0000..9999
+_DIGITS4 = np.ascontiguousarray(
+    (_FOUR[:, None] // [1000, 100, 10, 1] % 10 + 48).astype(np.uint8)).view(np.uint32)[:, 0]
+# trailing zeros of 0000..9999
+_TRAILING4 = sum((_FOUR % 10 ** k == 0).astype(np.int64) for k in range(1, 5))
 
 
 def integers(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
