@@ -10,6 +10,7 @@ lib3mf still reads every package back in the tests, in strict mode.
 
 from __future__ import annotations
 
+import re
 import struct
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -114,8 +115,13 @@ def _metadata(name: str, value: str) -> str:
 
 
 def escape(text: str) -> str:
-    """``text`` as XML character data (xml.sax.saxutils's import pulls in urllib: 25 ms)."""
+    """``text`` as XML character data, control characters (not allowed in XML 1.0)
+    as U+FFFD (xml.sax.saxutils's import pulls in urllib: 25 ms)."""
+    text = _CONTROL.sub("\ufffd", text)
     return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+
+
+_CONTROL = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f]")
 
 
 def quoteattr(text: str) -> str:

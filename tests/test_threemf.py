@@ -63,10 +63,10 @@ def test_package_holds_the_mesh_exactly_as_lib3mf_reads_it(tmp_path, monkeypatch
     col = np.arange(len(f)) % 3 + (np.arange(len(f)) % 5 == 0) * 3  # 0..5, 1 the most common
     palette = [(255, 0, 0), (0, 255, 0), (0, 0, 255), (1, 2, 3), (4, 5, 6), (7, 8, 9)]
     part = threemf.Part(v.astype(np.float64), f, col)
-    data = threemf.package([part], palette, 'a "flower" <&>', {"Application": "x & y",
+    data = threemf.package([part], palette, 'a "flöwer" <&>\x01', {"Application": "x & y",
                                                                   "spec_sha256": "<ab>"},
                            "urn:test", b"\x89PNG fake")
-    assert bytes(threemf.package([part], palette, 'a "flower" <&>', {"Application": "x & y",
+    assert bytes(threemf.package([part], palette, 'a "flöwer" <&>\x01', {"Application": "x & y",
                                                                      "spec_sha256": "<ab>"},
                                  "urn:test", b"\x89PNG fake")) == bytes(data)  # deterministic
     z = zipfile.ZipFile(BytesIO(bytes(data)))
@@ -85,11 +85,11 @@ def test_package_holds_the_mesh_exactly_as_lib3mf_reads_it(tmp_path, monkeypatch
     assert got == col.tolist()
     colour = group.GetDisplayColor(ids[4])
     assert (colour.Red, colour.Green, colour.Blue, colour.Alpha) == (4, 5, 6, 255)
-    assert obj.GetName() == 'a "flower" <&>'
+    assert obj.GetName() == 'a "flöwer" <&>\ufffd'
     meta = model.GetMetaDataGroup()
     found = {(meta.GetMetaData(i).GetNameSpace(), meta.GetMetaData(i).GetName()):
              meta.GetMetaData(i).GetValue() for i in range(meta.GetMetaDataCount())}
-    assert found == {("", "Title"): 'a "flower" <&>', ("", "Application"): "x & y",
+    assert found == {("", "Title"): 'a "flöwer" <&>\ufffd', ("", "Application"): "x & y",
                      ("urn:test", "spec_sha256"): "<ab>"}
     # only the triangles off the object's colour name theirs
     xml = z.read("3D/3dmodel.model").decode()
