@@ -3,9 +3,10 @@
 The model's XML is formatted a chunk of rows at a time: each row (a vertex, a
 triangle) is laid out as a fixed-width table of characters with a mask of the ones
 kept, so a million numbers cost a few array operations instead of a million
-format calls. lib3mf wrote the same package on one thread in 4.1-5.6 s for the
-flower n = 7 (2.26M triangles), a third of it zlib; this takes about a second.
-lib3mf still reads every package back in the tests, in strict mode.
+format calls. lib3mf wrote the same package on one thread in 3.9-4.5 s for the
+flower n = 7 (2.26M triangles), 1.6 s of it zlib at level 1; this takes 1.7-1.8 s,
+0.35 s of it ISA-L's deflate. lib3mf still reads every package back in the tests,
+in strict mode.
 """
 
 from __future__ import annotations
