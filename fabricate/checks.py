@@ -78,7 +78,7 @@ class Verification:
 def measure(mesh: Mesh, near: np.ndarray | None = None,
             then: Callable[[Topology], object] | None = None,
             crossed: Callable[[], object] | None = None,
-            skip: np.ndarray | None = None) -> Verification:
+            skip: np.ndarray | Callable[[], np.ndarray] | None = None) -> Verification:
     """Measure the topology, self-intersections and volume of ``mesh``.
 
     near : (k,) int64 face indices, optional
@@ -92,10 +92,12 @@ def measure(mesh: Mesh, near: np.ndarray | None = None,
         the topology's (the build's peak).
     crossed : called as soon as a crossing is found (once or more), while the
         tests go on: work started by ``then`` may stop there.
-    skip : (k,) int64 face indices, optional (without ``near``)
+    skip : (k,) int64 face indices, or a function giving them, optional (without ``near``)
         Faces not tested for self-intersections: the caller knows each can cross
         only where faces that are tested cross (symmetry.covered). Where any are
         found, every face is tested, so that all the crossing faces are reported.
+        A function is called once the topology is being counted, so that the two
+        share the cores.
     """
     if len(mesh.faces) == 0:
         return Verification(0, 0, 0, 0, 0, 0, 0.0, 0, 0, ())
@@ -110,14 +112,14 @@ def measure(mesh: Mesh, near: np.ndarray | None = None,
         # small: one after the other (two threads wanting the GIL for small numpy
         # steps trade it every 5 ms; 3,000 small fuzz builds took 15 % longer)
         topo = count()
-        crossing = _crossing(mesh, near, None, crossed, skip)
+        crossing = _crossing(mesh, near, None, crossed, skip() if callable(skip) else skip)
     else:
         # the topology (numpy, one core) is counted while pymeshlab tests the boxes:
         # it takes the first worker, the boxes the other and then both (flower n = 6:
         # 1.4 s of topology and 4.3 s of crossing tests one after the other)
         with ThreadPoolExecutor(_workers()) as pool:
             counted = pool.submit(count)
-            crossing = _crossing(mesh, near, pool, crossed, skip)
+            crossing = _crossing(mesh, near, pool, crossed, skip() if callable(skip) else skip)
             topo = counted.result()
     closed = topo.boundary_edges == 0 and topo.non_manifold_edges == 0
     return Verification(

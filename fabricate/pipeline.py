@@ -700,9 +700,16 @@ def _placed(one, copies: int, radius: float, cut: float | None, tol: Tolerances,
     mesh, piece = from_pieces(core, outer, union.turns(copies), cut_id, sources, place)
     del core, outer  # manifold3d holds about 450 bytes a triangle while they live
     heap.release()
-    skip = symmetry.covered(mesh, piece, copies, np.asarray(moves[-1][1][:2]),
-                             union.cut_radius(radius, copies) + union.MEET_MARGIN)
+    centre = np.asarray(moves[-1][1][:2])
+    clear = union.cut_radius(radius, copies) + union.MEET_MARGIN
+    held = [piece]
     del piece
+
+    def skip(placed: Mesh = mesh) -> np.ndarray:
+        # called once, by the first measure, while the topology is counted (flower
+        # n = 7: 0.2 s a core was idle for); the pieces are let go then
+        return symmetry.covered(placed, held.pop(), copies, centre, clear)
+
     info: dict[str, Any] = {
         "base": "flat" if cut is not None else "none", "orientation": (0, 0), "dropped": 0,
         "dropped_volume": 0.0, "ops": moves, "exact_solid": None,
@@ -713,7 +720,8 @@ def _placed(one, copies: int, radius: float, cut: float | None, tol: Tolerances,
 
 def _mend(mesh: Mesh, tol: Tolerances,
           ahead: Callable[[Mesh | None], None] | None = None,
-          skip: np.ndarray | None = None) -> tuple[Mesh, checks.Verification, int]:
+          skip: np.ndarray | Callable[[], np.ndarray] | None = None
+          ) -> tuple[Mesh, checks.Verification, int]:
     """Measure ``mesh`` and mend what rounding to the grid left (fins, pinches, folds)
     in place, far cheaper than another union: vertices merged within MEND_RADII,
     each step kept only if it leaves fewer defects and no opening. Returns the mesh,
@@ -721,7 +729,7 @@ def _mend(mesh: Mesh, tol: Tolerances,
     while it is measured, once its topology is counted and found clean, and with
     None as soon as it is known to need mending (a crossing found, or any defect
     once measured): it will not be the mesh returned. ``skip``: faces the first
-    measure need not test for crossings (checks.measure)."""
+    measure need not test for crossings, or a function giving them (checks.measure)."""
     seen = threading.Event()  # a crossing, perhaps before the topology is counted
 
     def counted(topo: checks.Topology) -> None:

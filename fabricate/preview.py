@@ -142,6 +142,7 @@ def _draw(px: np.ndarray, py: np.ndarray, depth: np.ndarray, faces: np.ndarray,
         won = d == zbuf[pixel]
         nearest[pixel[won]] = ids[f[won]]
 
+
 def thumbnail(png: bytes, size: tuple[int, int] = (256, 256)) -> bytes:
     """The picture shrunk onto a square canvas, as 3MF package thumbnails are shown."""
     img = Image.open(io.BytesIO(png)).convert("RGB")
