@@ -228,10 +228,9 @@ def decimals(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     reader reads back exactly (nine digits are float32's round-trip bound).
     Returns (k, w) uint8 characters and (k, w) bool, the ones to keep.
 
-    The table's columns: a sign; the layout of numbers from 1 on, the nine digits
-    with a point after any of the first ``p`` (``p`` digits before the point at most
-    in this chunk); and that of numbers below 1: ``0.``, up to ``z`` zeros, the nine
-    digits. A row keeps the columns of its own layout.
+    The table's columns: a sign; ``0.`` and up to ``z`` zeros, for numbers below 1;
+    then the nine digits, with a point after any of the first ``p`` for numbers from
+    1 on (``z`` and ``p`` the most this chunk needs). A row keeps what its number has.
     """
     a = np.abs(v)
     nz = a > 0
@@ -250,34 +249,28 @@ def decimals(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     trailing = np.where(lo4 != 0, _TRAILING4[lo4],
                         4 + np.where(mid4 != 0, _TRAILING4[mid4], 4 + (top == 0)))
     last = 8 - trailing  # the last digit that is not a zero, -1 for 0
-    big = e >= 0
-    small = ~big
-    upto = np.maximum(e, last)  # from 1 on, digits up to here are written
+    small = e < 0
+    upto = np.maximum(e, last)  # the digits up to here are written
     p = max(int(e.max()), 0) + 1  # digits before the point, at most
     z = max(-int(e.min()) - 1, 0)  # zeros after the point, at most
-    chars = np.empty((len(v), 1 + 9 + p + 2 + z + 9), dtype=np.uint8)
+    chars = np.empty((len(v), 3 + z + 9 + p), dtype=np.uint8)
     keep = np.empty(chars.shape, dtype=bool)
-    chars[:, 0], keep[:, 0] = ord("-"), v < 0
     # column by column: each a long one-dimensional step (a row of 9 is too short
     # for numpy's loops)
-    # from 1 on: d0 [.] d1 [.] ... d(p-1) [.] dp .. d8
-    chars[:, 1:2 * p:2] = digits[:, :p]
-    chars[:, 2:2 * p + 1:2] = ord(".")
-    chars[:, 2 * p + 1:p + 10] = digits[:, p:]
-    for j in range(9):
-        col = 1 + 2 * j if j < p else p + 1 + j
-        keep[:, col] = big & (j <= upto)
-        if j < p:
-            keep[:, col + 1] = big & (e == j) & (last > j)
-    # below 1: 0 . zeros d0 .. d8
-    s = 1 + 9 + p
-    chars[:, s], chars[:, s + 1], chars[:, s + 2:s + 2 + z] = ord("0"), ord("."), ord("0")
-    keep[:, s], keep[:, s + 1] = small, small
+    chars[:, 0], keep[:, 0] = ord("-"), v < 0
+    chars[:, 1], chars[:, 2], chars[:, 3:3 + z] = ord("0"), ord("."), ord("0")
+    keep[:, 1], keep[:, 2] = small, small
     for i in range(z):
-        keep[:, s + 2 + i] = small & (i < -e - 1)
-    chars[:, s + 2 + z:] = digits
+        keep[:, 3 + i] = i < -e - 1
+    # d0 [.] d1 [.] ... d(p-1) [.] dp .. d8
+    at = 3 + z
+    chars[:, at:at + 2 * p:2] = digits[:, :p]
+    chars[:, at + 1:at + 2 * p:2] = ord(".")
+    chars[:, at + 2 * p:] = digits[:, p:]
     for j in range(9):
-        keep[:, s + 2 + z + j] = small & (j <= last)
+        keep[:, at + 2 * j if j < p else at + p + j] = j <= upto
+        if j < p:
+            keep[:, at + 2 * j + 1] = (e == j) & (last > j)
     return chars, keep
 
 
