@@ -287,10 +287,10 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         if out_dir is not None:
             with stage("export"):
                 export.remove_stale_parts(out_dir, spec.name)
-                files = _files(spec, out_dir, mesh, png, made.threemf)
-                for path, data in files:
-                    export.atomic_write(path, data)
-                    outputs.append(path)
+                with export.Publication() as files:
+                    for path, data in _files(spec, out_dir, mesh, png, made.threemf):
+                        files.add(path, data)
+                outputs += files.paths
         rep["seconds"] = {k: round(v, 4) for k, v in stage.seconds.items()}
         rep["seconds"]["total"] = round(sum(stage.seconds.values()), 4)
         if out_dir is not None:
@@ -396,17 +396,16 @@ class _Products:
 
 
 def _files(spec: Spec, out_dir: Path, mesh: Mesh, png: bytes | None,
-           threemf: Future) -> list[tuple[Path, bytes]]:
-    """Every output file's path and bytes, all made before any is written."""
-    files: list[tuple[Path, bytes]] = []
+           threemf: Future) -> Iterator[tuple[Path, bytes]]:
+    """Every output file's path and bytes, the STL's made (and written by the caller)
+    while the 3MF is still being made on its thread."""
     if "stl" in spec.formats:
-        files.append((out_dir / f"{spec.name}.stl",
-                      export.stl_bytes(mesh, f"fabricate {__version__} {spec.name}")))
+        yield (out_dir / f"{spec.name}.stl",
+               export.stl_bytes(mesh, f"fabricate {__version__} {spec.name}"))
     if "3mf" in spec.formats:
-        files.append((out_dir / f"{spec.name}.3mf", threemf.result()))
+        yield out_dir / f"{spec.name}.3mf", threemf.result()
     if png:
-        files.append((out_dir / f"{spec.name}.png", png))
-    return files
+        yield out_dir / f"{spec.name}.png", png
 
 
 def _threemf(spec: Spec, mesh: Mesh, tri_color: np.ndarray, palette: list[tuple[int, int, int]],

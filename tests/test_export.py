@@ -69,6 +69,24 @@ def test_atomic_write_keeps_the_old_file_on_failure(tmp_path, monkeypatch):
     assert [p.name for p in tmp_path.iterdir()] == ["a.stl"]
 
 
+def test_a_publication_appears_whole_or_not_at_all(tmp_path):
+    (tmp_path / "a.stl").write_bytes(b"old a")
+    (tmp_path / "b.3mf").write_bytes(b"old b")
+    with pytest.raises(RuntimeError):
+        with export.Publication() as out:
+            out.add(tmp_path / "a.stl", b"new a")
+            assert (tmp_path / "a.stl").read_bytes() == b"old a"  # not before the end
+            raise RuntimeError("the 3MF failed")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.stl", "b.3mf"]
+    assert (tmp_path / "a.stl").read_bytes() == b"old a"
+    with export.Publication() as out:
+        out.add(tmp_path / "a.stl", b"new a")
+        out.add(tmp_path / "b.3mf", b"new b")
+    assert out.paths == [tmp_path / "a.stl", tmp_path / "b.3mf"]
+    assert [(tmp_path / n).read_bytes() for n in ("a.stl", "b.3mf")] == [b"new a", b"new b"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.stl", "b.3mf"]
+
+
 def test_stl_made_a_chunk_of_faces_at_a_time_is_the_same_file(monkeypatch):
     ball = trimesh.creation.icosphere(subdivisions=3, radius=5.0)
     mesh = Mesh(np.asarray(ball.vertices, np.float64), np.asarray(ball.faces, np.int64),
