@@ -314,12 +314,13 @@ class _Products:
 
     Started with the whole as soon as it is placed and its topology counted clean
     (:meth:`start`), they are made while its crossing tests run: those leave part
-    of two cores idle, and numpy and lib3mf let go of the GIL (flower n = 6: 0.7 s
-    of preview and 2.7 s of 3MF, otherwise after the checks). :meth:`of` gives
-    those of the mesh built, starting them again where mending or a re-roll changed
-    the mesh; work for a mesh left behind stops at its next step. Started only then,
-    after the checks, the preview is drawn on a second thread and the 3MF's thumbnail
-    drawn small for it, so that the 3MF, the longest of them, waits for neither.
+    of two cores idle, and numpy and ISA-L let go of the GIL for most of their work
+    (flower n = 6, when lib3mf wrote the 3MF: 0.7 s of preview and 2.7 s of 3MF,
+    otherwise after the checks). :meth:`of` gives those of the mesh built, starting
+    them again where mending or a re-roll changed the mesh; work for a mesh left
+    behind stops at its next step. Started only then, after the checks, the preview
+    is drawn on a second thread and the 3MF's thumbnail drawn small for it, so that
+    the 3MF waits for neither.
     """
 
     def __init__(self, spec: Spec, spec_hash: str, seg: Segments, poly: Polygons, png: bool,
