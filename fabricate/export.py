@@ -1,7 +1,8 @@
-"""Writers: binary STL and 3MF (core spec, :mod:`threemf`), each written atomically.
+"""Writers: binary STL and 3MF (core spec, :mod:`threemf`), written atomically.
 
 A file appears under its final name only complete: bytes go to a temporary
-file in the same folder, are flushed to disk, then renamed over the target.
+file in the same folder, are flushed to disk, then renamed over the target; the
+files of one build are renamed together, or none is (:class:`Publication`).
 """
 
 from __future__ import annotations
