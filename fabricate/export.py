@@ -76,8 +76,10 @@ class Publication:
             self._staged.clear()
 
 
-def stl_bytes(mesh: Mesh, header: str = "fabricate") -> bytearray:
-    """Binary STL of ``mesh`` in millimetres (float32 positions, unit facet normals)."""
+def stl_bytes(mesh: Mesh, header: str = "fabricate",
+              normals: np.ndarray | None = None) -> bytearray:
+    """Binary STL of ``mesh`` in millimetres (float32 positions, unit facet normals;
+    ``normals`` (f, 3): the mesh's, where they were computed already)."""
     f = len(mesh.faces)
     data = bytearray(84 + 50 * f)
     data[:80] = header.encode("ascii", "replace")[:80].ljust(80, b" ")
@@ -85,11 +87,10 @@ def stl_bytes(mesh: Mesh, header: str = "fabricate") -> bytearray:
     # the records are filled in place, a chunk of faces at a time: the whole file
     # is then the only large thing this makes
     rec = np.frombuffer(data, dtype=_STL_RECORD, offset=84)
-    # the float32 positions are the mesh's own (Mesh.vertices are float32 values)
-    verts = mesh.vertices.astype(np.float32)
-    for part, faces, tri in mesh.corner_chunks():
-        rec["n"][part] = areas_normals(tri)[1]
-        rec["v"][part] = np.take(verts, faces, axis=0)
+    for part, _, tri in mesh.corner_chunks():
+        rec["n"][part] = areas_normals(tri)[1] if normals is None else normals[part]
+        # the float32 positions are the mesh's own (Mesh.vertices are float32 values)
+        rec["v"][part] = tri
     return data
 
 

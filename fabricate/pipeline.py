@@ -234,8 +234,10 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
             with stage("preview"):
                 png = made.png.result()
         with stage("analysis"):
+            # computed once for the analysis and the STL (flower n = 7: 0.16 s each)
+            shape = mesh.areas_normals()
             over, contact = analysis.underside(mesh, profile.max_overhang,
-                                               profile.nozzle_diameter)
+                                               profile.nozzle_diameter, shape)
         rep: dict[str, Any] = {
             "name": spec.name,
             "fabricate": __version__,
@@ -288,7 +290,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
             with stage("export"):
                 export.remove_stale_parts(out_dir, spec.name)
                 with export.Publication() as files:
-                    for path, data in _files(spec, out_dir, mesh, png, made.threemf):
+                    for path, data in _files(spec, out_dir, mesh, shape[1], png, made.threemf):
                         files.add(path, data)
                 outputs += files.paths
         rep["seconds"] = {k: round(v, 4) for k, v in stage.seconds.items()}
@@ -396,13 +398,13 @@ class _Products:
             made.png.set_exception(e)
 
 
-def _files(spec: Spec, out_dir: Path, mesh: Mesh, png: bytes | None,
+def _files(spec: Spec, out_dir: Path, mesh: Mesh, normals: np.ndarray, png: bytes | None,
            threemf: Future) -> Iterator[tuple[Path, bytes]]:
     """Every output file's path and bytes, the STL's made (and written by the caller)
     while the 3MF is still being made on its thread."""
     if "stl" in spec.formats:
         yield (out_dir / f"{spec.name}.stl",
-               export.stl_bytes(mesh, f"fabricate {__version__} {spec.name}"))
+               export.stl_bytes(mesh, f"fabricate {__version__} {spec.name}", normals))
     if "3mf" in spec.formats:
         yield out_dir / f"{spec.name}.3mf", threemf.result()
     if png:

@@ -99,3 +99,11 @@ def test_stl_made_a_chunk_of_faces_at_a_time_is_the_same_file(monkeypatch):
     rec = np.frombuffer(whole[84:], dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
     np.testing.assert_allclose(rec["n"], ball.face_normals, atol=1e-6)
     assert (rec["a"] == 0).all()
+
+
+def test_stl_with_the_normals_given_is_the_same_file():
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=5.0)
+    mesh = Mesh(np.asarray(ball.vertices, np.float32).astype(np.float64),
+                np.asarray(ball.faces, np.int64), np.full(len(ball.faces), -1, np.int64))
+    assert bytes(export.stl_bytes(mesh, normals=mesh.areas_normals()[1])) == \
+        bytes(export.stl_bytes(mesh))
