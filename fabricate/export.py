@@ -33,6 +33,17 @@ def atomic_write(path: Path, data: bytes) -> None:
         out.add(path, data)
 
 
+def _file_mode() -> int:
+    """What ``open`` gives a new file: 0666 less the process's umask (read by setting
+    it, once, while the module is imported)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+FILE_MODE = _file_mode()
+
+
 class Publication:
     """Files that appear together or not at all: each written to a hidden temporary
     name beside its target and flushed to disk as it is added, all renamed onto
@@ -51,6 +62,8 @@ class Publication:
         path = Path(path)
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
         self._staged.append((tmp, path))
+        if hasattr(os, "fchmod"):  # mkstemp's 0600 would outlive the rename
+            os.fchmod(fd, FILE_MODE)
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()

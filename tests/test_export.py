@@ -107,3 +107,10 @@ def test_stl_with_the_normals_given_is_the_same_file():
                 np.asarray(ball.faces, np.int64), np.full(len(ball.faces), -1, np.int64))
     assert bytes(export.stl_bytes(mesh, normals=mesh.areas_normals()[1])) == \
         bytes(export.stl_bytes(mesh))
+
+
+def test_published_files_have_the_mode_open_would_give(tmp_path):
+    export.atomic_write(tmp_path / "a.stl", b"x")
+    (tmp_path / "b.txt").write_bytes(b"x")  # as open() makes it, under the same umask
+    mode = [(tmp_path / n).stat().st_mode & 0o777 for n in ("a.stl", "b.txt")]
+    assert mode[0] == mode[1]
