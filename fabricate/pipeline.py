@@ -379,9 +379,10 @@ class _Products:
                 self._drawing.submit(self._draw, mesh, rgb, made)
                 thumb = preview.thumbnail_of(mesh, rgb)
             else:
-                png = preview.render(mesh, rgb) if self._png else None
-                made.png.set_result(png)
-                thumb = preview.thumbnail(png) if png and self._threemf else None
+                # the thumbnail shrunk from the picture itself, not from its PNG
+                pic = preview.picture(mesh, rgb) if self._png else None
+                made.png.set_result(preview.png(pic) if pic is not None else None)
+                thumb = preview.thumbnail(pic) if pic is not None and self._threemf else None
             if self._mesh is not mesh:
                 return
             made.threemf.set_result(_threemf(spec, mesh, tri_color, palette, parts, thumb,

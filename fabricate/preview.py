@@ -19,7 +19,20 @@ BACKGROUND = (246, 246, 242)
 
 def render(mesh: Mesh, face_rgb: np.ndarray, size: tuple[int, int] = (800, 600),
            azimuth: float = -50.0, elevation: float = 35.0) -> bytes:
-    """PNG bytes of ``mesh`` with face colours ``face_rgb`` (f, 3) uint8.
+    """PNG bytes of the :func:`picture` of ``mesh``."""
+    return png(picture(mesh, face_rgb, size, azimuth, elevation))
+
+
+def png(img: Image.Image) -> bytes:
+    """PNG bytes of ``img``."""
+    buf = io.BytesIO()
+    img.save(buf, format="PNG", optimize=True)
+    return buf.getvalue()
+
+
+def picture(mesh: Mesh, face_rgb: np.ndarray, size: tuple[int, int] = (800, 600),
+            azimuth: float = -50.0, elevation: float = 35.0) -> Image.Image:
+    """``mesh`` with face colours ``face_rgb`` (f, 3) uint8, ``size`` pixels.
 
     The camera looks at the model's centre from ``azimuth`` degrees about z
     (0 = from +x) and ``elevation`` degrees above the xy-plane.
@@ -58,11 +71,7 @@ def render(mesh: Mesh, face_rgb: np.ndarray, size: tuple[int, int] = (800, 600),
     shade = 0.35 + 0.65 * np.clip(n @ light, 0.0, 1.0)
     rgb = np.clip(face_rgb[seen].astype(np.float64) * shade[:, None], 0, 255).astype(np.uint8)
     pixels.reshape(-1, 3)[hit] = rgb[which.reshape(-1)]
-    img = Image.fromarray(pixels, "RGB")
-    img = img.resize((w, h), Image.LANCZOS)
-    buf = io.BytesIO()
-    img.save(buf, format="PNG", optimize=True)
-    return buf.getvalue()
+    return Image.fromarray(pixels, "RGB").resize((w, h), Image.LANCZOS)
 
 
 # Pixels drawn per numpy pass (about 60 bytes each while drawn).
@@ -143,26 +152,25 @@ def _draw(px: np.ndarray, py: np.ndarray, depth: np.ndarray, faces: np.ndarray,
         nearest[pixel[won]] = ids[f[won]]
 
 
-def thumbnail(png: bytes, size: tuple[int, int] = (256, 256)) -> bytes:
-    """The picture shrunk onto a square canvas, as 3MF package thumbnails are shown."""
-    img = Image.open(io.BytesIO(png)).convert("RGB")
-    img.thumbnail(size, Image.LANCZOS)
-    return _on_canvas(img, size)
+def thumbnail(img: Image.Image, size: tuple[int, int] = (256, 256)) -> bytes:
+    """PNG bytes of the picture ``img`` shrunk onto a square canvas, as 3MF package
+    thumbnails are shown."""
+    small = img.copy()
+    small.thumbnail(size, Image.LANCZOS)
+    return _on_canvas(small, size)
 
 
 def thumbnail_of(mesh: Mesh, face_rgb: np.ndarray, size: tuple[int, int] = (256, 256),
-                 picture: tuple[int, int] = (800, 600)) -> bytes:
-    """:func:`thumbnail` of the :func:`render` of ``picture``'s size, drawn small
+                 full: tuple[int, int] = (800, 600)) -> bytes:
+    """:func:`thumbnail` of the :func:`picture` of ``full`` size, drawn small
     rather than shrunk from it, without waiting for the picture."""
-    scale = min(size[0] / picture[0], size[1] / picture[1])
-    w, h = max(1, round(picture[0] * scale)), max(1, round(picture[1] * scale))
-    return _on_canvas(Image.open(io.BytesIO(render(mesh, face_rgb, (w, h)))), size)
+    scale = min(size[0] / full[0], size[1] / full[1])
+    w, h = max(1, round(full[0] * scale)), max(1, round(full[1] * scale))
+    return _on_canvas(picture(mesh, face_rgb, (w, h)), size)
 
 
 def _on_canvas(img: Image.Image, size: tuple[int, int]) -> bytes:
     """PNG bytes of ``img`` centred on a background canvas of ``size``."""
     canvas = Image.new("RGB", size, BACKGROUND)
     canvas.paste(img, ((size[0] - img.width) // 2, (size[1] - img.height) // 2))
-    buf = io.BytesIO()
-    canvas.save(buf, format="PNG", optimize=True)
-    return buf.getvalue()
+    return png(canvas)
