@@ -29,17 +29,17 @@ def steep(normal_z: np.ndarray, height: np.ndarray, max_overhang: float,
 
 
 def underside(mesh: Mesh, max_overhang: float, near_bed: float,
-              faces: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[Overhang, float]:
+              shape: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[Overhang, float]:
     """Downward surface leaning more than ``max_overhang`` degrees from vertical, off the
     bed, and the area in mm² of the faces lying flat on z = 0 (one pass over the faces;
-    ``faces``: the mesh's areas and unit normals, Mesh.areas_normals, if computed).
+    ``shape``: the mesh's face areas and unit normals, Mesh.areas_normals, if computed).
 
     A face leans φ = asin(-n_z) from vertical; it needs support when φ > max_overhang.
     Faces centred within ``near_bed`` mm of z = 0 (the profile's nozzle diameter: the
     first layers, squashed onto the bed) are not counted. Supports are reported as
     needed when counted faces cover at least 0.5 % of the surface and 1 mm².
     """
-    area, n = mesh.areas_normals() if faces is None else faces
+    area, n = mesh.areas_normals() if shape is None else shape
     z = np.take(mesh.vertices[:, 2], mesh.faces)
     over = float(area[steep(n[:, 2], z.mean(axis=1), max_overhang, near_bed)].sum())
     total = float(area.sum())

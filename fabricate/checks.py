@@ -108,18 +108,21 @@ def measure(mesh: Mesh, near: np.ndarray | None = None,
             then(topo)
         return topo
 
+    def skipped() -> np.ndarray | None:
+        return skip() if callable(skip) else skip
+
     if len(mesh.faces) < PARALLEL_FACES or _workers() < 2:
         # small: one after the other (two threads wanting the GIL for small numpy
         # steps trade it every 5 ms; 3,000 small fuzz builds took 15 % longer)
         topo = count()
-        crossing = _crossing(mesh, near, None, crossed, skip() if callable(skip) else skip)
+        crossing = _crossing(mesh, near, None, crossed, skipped())
     else:
         # the topology (numpy, one core) is counted while pymeshlab tests the boxes:
         # it takes the first worker, the boxes the other and then both (flower n = 6:
         # 1.4 s of topology and 4.3 s of crossing tests one after the other)
         with ThreadPoolExecutor(_workers()) as pool:
             counted = pool.submit(count)
-            crossing = _crossing(mesh, near, pool, crossed, skip() if callable(skip) else skip)
+            crossing = _crossing(mesh, near, pool, crossed, skipped())
             topo = counted.result()
     closed = topo.boundary_edges == 0 and topo.non_manifold_edges == 0
     return Verification(

@@ -53,23 +53,29 @@ def covered(mesh: Mesh, piece: np.ndarray, copies: int, centre: np.ndarray,
     if not step:
         return np.zeros(0, dtype=np.int64)
     c = np.asarray(centre, dtype=np.float64)
+    turns = copies // step
     skipped = []
-    for k in range(step, copies):
-        mine, theirs = np.flatnonzero(piece == k), np.flatnonzero(piece == k % step)
-        if not len(mine) or len(mine) != len(theirs):
-            continue
-        corners = _corners(mesh, mine)
-        image = _turned(_corners(mesh, theirs), c, k // step * 360 // (copies // step))
-        if not np.array_equal(corners, image):
-            continue
-        del image
-        # the nearest point of each face's box to the axis, in the xy-plane
-        gap = []
-        for axis in range(2):
-            x = corners[:, :, axis] - c[axis]
-            gap.append(np.maximum(np.maximum(row_min(x), -row_max(x)), 0.0))
-        skipped.append(mine[np.hypot(gap[0], gap[1]) > clear])
+    for first in range(step):  # each representative part, gathered once for its images
+        theirs = _corners(mesh, np.flatnonzero(piece == first))
+        for j in range(1, turns):
+            mine = np.flatnonzero(piece == first + j * step)
+            if not len(mine) or len(mine) != len(theirs):
+                continue
+            corners = _corners(mesh, mine)
+            if np.array_equal(corners, _turned(theirs, c, j * 360 // turns)):
+                skipped.append(mine[_beyond(corners, c, clear)])
     return np.sort(np.concatenate(skipped)) if skipped else np.zeros(0, dtype=np.int64)
+
+
+def _beyond(corners: np.ndarray, centre: np.ndarray, clear: float) -> np.ndarray:
+    """(k,) bool: the faces of (k, 3, 3) ``corners`` whose box keeps farther than
+    ``clear`` from the vertical axis through ``centre`` (2,)."""
+    # the nearest point of each face's box to the axis, in the xy-plane
+    gap = []
+    for axis in range(2):
+        x = corners[:, :, axis] - centre[axis]
+        gap.append(np.maximum(np.maximum(row_min(x), -row_max(x)), 0.0))
+    return np.hypot(gap[0], gap[1]) > clear
 
 
 def _corners(mesh: Mesh, faces: np.ndarray) -> np.ndarray:

@@ -203,6 +203,11 @@ _DIGITS4 = np.ascontiguousarray(
 _TRAILING4 = sum((_FOUR % 10 ** k == 0).astype(np.int64) for k in range(1, 5))
 
 
+def _four(n: np.ndarray) -> np.ndarray:
+    """(k, 4) uint8 ASCII digits of (k,) int64 0 <= n < 10,000, zero-padded."""
+    return _DIGITS4[n].view(np.uint8).reshape(-1, 4)
+
+
 def integers(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Decimal text of (k,) int64 n >= 0: (k, w) uint8 ASCII digits, right-aligned,
     and (k, w) bool, the digits to keep (no leading zeros)."""
@@ -213,7 +218,7 @@ def integers(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     rest = n
     for g in range(groups - 1, -1, -1):
         rest, four = np.divmod(rest, 10_000)
-        chars[:, 4 * g:4 * g + 4] = _DIGITS4[four].view(np.uint8).reshape(-1, 4)
+        chars[:, 4 * g:4 * g + 4] = _four(four)
     chars = chars[:, 4 * groups - w:]
     keep = np.empty(chars.shape, dtype=bool)
     keep[:, -1] = True
@@ -244,8 +249,7 @@ def decimals(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     top, mid4 = np.divmod(rest, 10_000)
     digits = np.empty((len(v), 9), dtype=np.uint8)
     digits[:, 0] = top + 48
-    digits[:, 1:5] = _DIGITS4[mid4].view(np.uint8).reshape(-1, 4)
-    digits[:, 5:] = _DIGITS4[lo4].view(np.uint8).reshape(-1, 4)
+    digits[:, 1:5], digits[:, 5:] = _four(mid4), _four(lo4)
     trailing = np.where(lo4 != 0, _TRAILING4[lo4],
                         4 + np.where(mid4 != 0, _TRAILING4[mid4], 4 + (top == 0)))
     last = 8 - trailing  # the last digit that is not a zero, -1 for 0

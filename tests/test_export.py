@@ -105,8 +105,12 @@ def test_stl_with_the_normals_given_is_the_same_file():
     ball = trimesh.creation.icosphere(subdivisions=3, radius=5.0)
     mesh = Mesh(np.asarray(ball.vertices, np.float32).astype(np.float64),
                 np.asarray(ball.faces, np.int64), np.full(len(ball.faces), -1, np.int64))
-    assert bytes(export.stl_bytes(mesh, normals=mesh.areas_normals()[1])) == \
-        bytes(export.stl_bytes(mesh))
+    given = bytes(export.stl_bytes(mesh, normals=mesh.areas_normals()[1]))
+    assert given == bytes(export.stl_bytes(mesh))
+    tm = trimesh.load(io.BytesIO(given), file_type="stl")  # as trimesh reads them
+    rec = np.frombuffer(given[84:], dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
+    np.testing.assert_allclose(rec["n"], tm.face_normals, atol=1e-6)
+    assert tm.is_watertight and len(tm.faces) == len(ball.faces)
 
 
 def test_published_files_have_the_mode_open_would_give(tmp_path):

@@ -85,7 +85,7 @@ def test_skipped_faces_lie_beyond_every_face_of_the_core(placed):
     assert np.hypot(*nearest.T).min() > clear
 
 
-def test_a_part_one_grid_step_off_its_reflection_is_tested(placed):
+def test_a_part_one_grid_step_off_its_image_is_tested(placed):
     (mesh, piece, copies, centre, clear), skipped = placed
     moved = mesh.vertices.copy()
     moved[mesh.faces[np.flatnonzero(piece == 4)[100], 0], 0] += GRID
