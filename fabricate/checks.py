@@ -4,7 +4,7 @@ self-intersections (pymeshlab, an implementation independent of ours)."""
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 
@@ -12,7 +12,7 @@ import numpy as np
 import pymeshlab
 
 from .errors import GeometryError
-from .mesh import Mesh, compact, row_max, row_min
+from .mesh import Mesh, compact, cross, row_max, row_min
 
 
 @dataclass(frozen=True)
@@ -102,11 +102,13 @@ def measure(mesh: Mesh, near: np.ndarray | None = None,
     if len(mesh.faces) == 0:
         return Verification(0, 0, 0, 0, 0, 0, 0.0, 0, 0, ())
 
-    def count() -> Topology:
+    def count() -> tuple[Topology, float]:
         topo = topology(mesh)
         if then is not None:
             then(topo)
-        return topo
+        # measured here, beside the crossing tests, not after them (flower n = 7: 0.1 s)
+        closed = topo.boundary_edges == 0 and topo.non_manifold_edges == 0
+        return topo, enclosed_volume(mesh) if closed else float("nan")
 
     def skipped() -> np.ndarray | None:
         return skip() if callable(skip) else skip
@@ -114,7 +116,7 @@ def measure(mesh: Mesh, near: np.ndarray | None = None,
     if len(mesh.faces) < PARALLEL_FACES or _workers() < 2:
         # small: one after the other (two threads wanting the GIL for small numpy
         # steps trade it every 5 ms; 3,000 small fuzz builds took 15 % longer)
-        topo = count()
+        topo, volume = count()
         crossing = _crossing(mesh, near, None, crossed, skipped())
     else:
         # the topology (numpy, one core) is counted while pymeshlab tests the boxes:
@@ -123,8 +125,7 @@ def measure(mesh: Mesh, near: np.ndarray | None = None,
         with ThreadPoolExecutor(_workers()) as pool:
             counted = pool.submit(count)
             crossing = _crossing(mesh, near, pool, crossed, skipped())
-            topo = counted.result()
-    closed = topo.boundary_edges == 0 and topo.non_manifold_edges == 0
+            topo, volume = counted.result()
     return Verification(
         triangles=len(mesh.faces),
         boundary_edges=topo.boundary_edges,
@@ -132,7 +133,7 @@ def measure(mesh: Mesh, near: np.ndarray | None = None,
         non_manifold_vertices=topo.non_manifold_vertices,
         flipped_edges=topo.flipped_edges,
         self_intersecting_faces=int(len(crossing)),
-        volume_mm3=enclosed_volume(mesh) if closed else float("nan"),
+        volume_mm3=volume,
         bodies=topo.bodies,
         genus=topo.genus,
         bad_faces=tuple(int(i) for i in np.union1d(crossing, topo.bad_faces)),
@@ -277,7 +278,7 @@ def _crossing(mesh: Mesh, near: np.ndarray | None, pool: ThreadPoolExecutor | No
     soon as any are found. ``skip``: see :func:`measure`."""
     tested = np.arange(len(mesh.faces))
     if near is not None:
-        groups = [meeting_boxes(mesh, np.asarray(near, dtype=np.int64))]
+        groups: Iterable[np.ndarray] = [meeting_boxes(mesh, np.asarray(near, dtype=np.int64))]
     else:
         if skip is not None and len(skip):
             tested = np.setdiff1d(tested, skip, assume_unique=True)
@@ -286,9 +287,12 @@ def _crossing(mesh: Mesh, near: np.ndarray | None, pool: ThreadPoolExecutor | No
                                                       BOXES_PER_WORKER * _workers())
 
     def results() -> Iterator[np.ndarray]:
-        if len(groups) == 1:
-            yield _crossing_among(mesh, groups[0])
+        if pool is None or isinstance(groups, list):
+            for faces in groups:
+                yield _crossing_among(mesh, faces)
             return
+        # each box is tested as soon as it is cut, while the next are cut here (flower
+        # n = 7: a core waited 0.25 s for all 16)
         for done in as_completed([pool.submit(_crossing_among, mesh, box) for box in groups]):
             yield done.result()
 
@@ -303,29 +307,39 @@ def _crossing(mesh: Mesh, near: np.ndarray | None, pool: ThreadPoolExecutor | No
     return out
 
 
-def _boxes(mesh: Mesh, faces: np.ndarray, n: int) -> list[np.ndarray]:
-    """``faces`` (k,) int64 in about ``n`` groups: space halved, again and again, at the
-    median face centre across its longest extent, each face in every half its box
-    reaches into. Two faces cross at some point p; the box holding p holds both."""
+def _boxes(mesh: Mesh, faces: np.ndarray, n: int) -> Iterator[np.ndarray]:
+    """``faces`` (k,) int64 in about ``n`` groups, each given as soon as it is cut: space
+    halved, again and again, at the median face centre across its longest extent,
+    each face in every half its box reaches into. Two faces cross at some point p;
+    the box holding p holds both."""
     if n < 2 or len(faces) < 2:
-        return [faces]
+        yield faces
+        return
+    # every face's box once, in float32 (the positions are float32 values), an axis at
+    # a time: the corners of all faces at once were 160 MB at 2M faces
     f = np.take(mesh.faces, faces, axis=0)
-    # one axis at a time, in float32 (the positions are float32 values): the corners
-    # of all faces at once were 160 MB at 2M faces
-    best = None
+    lo, hi = [], []
     for axis in range(3):
         x = np.take(mesh.vertices[:, axis].astype(np.float32), f)
-        lo, hi = row_min(x), row_max(x)
-        extent = float(hi.max()) - float(lo.min())
-        if best is None or extent > best[0]:
-            best = (extent, lo, hi)
-        del x, lo, hi
+        lo.append(row_min(x))
+        hi.append(row_max(x))
+        del x
     del f
-    _, lo, hi = best
-    cut = np.median((lo + hi) / 2.0)
-    below, above = faces[lo <= cut], faces[hi >= cut]
-    del best, lo, hi
-    return _boxes(mesh, below, n // 2) + _boxes(mesh, above, n - n // 2)
+    yield from _halves(faces, lo, hi, n)
+
+
+def _halves(faces: np.ndarray, lo: list[np.ndarray], hi: list[np.ndarray],
+            n: int) -> Iterator[np.ndarray]:
+    """:func:`_boxes` of ``faces`` (k,) with their boxes' lower and upper sides ``lo``
+    and ``hi`` (three (k,) float32 arrays each)."""
+    if n < 2 or len(faces) < 2:
+        yield faces
+        return
+    extent = [float(h.max()) - float(l.min()) for l, h in zip(lo, hi)]
+    axis = int(np.argmax(extent))  # the first of equally long ones
+    cut = np.median((lo[axis] + hi[axis]) / 2.0)
+    for half, m in ((lo[axis] <= cut, n // 2), (hi[axis] >= cut, n - n // 2)):
+        yield from _halves(faces[half], [l[half] for l in lo], [h[half] for h in hi], m)
 
 
 def _crossing_among(mesh: Mesh, faces: np.ndarray) -> np.ndarray:
@@ -386,7 +400,7 @@ def enclosed_volume(mesh: Mesh) -> float:
     total = 0.0
     for _, _, tri in mesh.corner_chunks():
         a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-        total += float(np.einsum("ij,ij->", a, np.cross(b, c)))
+        total += float(np.einsum("ij,ij->", a, cross(b, c)))
     return total / 6.0
 
 

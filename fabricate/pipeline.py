@@ -209,7 +209,8 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
                 PLATE_FEATURES * 2.0 * tol.min_radius, plan, keep_solid=multi_material,
                 shared=shared,
                 ahead=None if multi_material else products.start)
-        size = mesh.bounds()[1] - mesh.bounds()[0]
+        low, high = mesh.bounds()
+        size = high - low
         finish.check_fits(size, tol.build_volume, profile.name)
         with stage("color"):
             parts_3mf = None

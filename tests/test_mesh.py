@@ -6,7 +6,7 @@ import pytest
 import trimesh
 
 from fabricate import checks
-from fabricate.mesh import GRID, _runs, collapse_near, weld
+from fabricate.mesh import GRID, _runs, box, collapse_near, cross, weld
 
 from conftest import mesh_from
 
@@ -130,3 +130,12 @@ def test_run_transforms_read_the_same_from_either_manifold3d_layout():
         other = SimpleNamespace(run_original_id=[7], run_index=[0, 36],
                                 run_transform=np.array(layout))
         np.testing.assert_array_equal(_runs(other)[2], v35)
+
+
+def test_cross_and_box_give_what_numpy_gives_to_the_bit():
+    rng = np.random.default_rng(7)
+    a, b = rng.normal(size=(1000, 3)) * 1e3, rng.normal(size=(1000, 3)) * 1e-3
+    assert np.array_equal(cross(a, b), np.cross(a, b))
+    lo, hi = box(a)
+    assert np.array_equal(lo, a.min(axis=0)) and np.array_equal(hi, a.max(axis=0))
+    assert lo.shape == hi.shape == (3,)
