@@ -5,7 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import lib3mf
 import numpy as np
 
 from . import analysis, checks
@@ -40,6 +39,8 @@ def load_mesh(path: Path) -> Mesh:
 
 
 def _read_3mf(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    import lib3mf  # here, not at the top: only this reads with it (15 ms of every start)
+
     wrapper = lib3mf.get_wrapper()
     model = wrapper.CreateModel()
     model.QueryReader("3mf").ReadFromFile(str(path))
