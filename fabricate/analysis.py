@@ -54,15 +54,16 @@ class Thin:
     thin_area_mm2: float  # surface whose wall is thinner than the limit
 
 
-def thin_walls(mesh: Mesh, limit: float, seed: int = 0) -> Thin:
+def thin_walls(mesh: Mesh, limit: float, seed: int = 0,
+               shape: tuple[np.ndarray, np.ndarray] | None = None) -> Thin:
     """Find walls thinner than ``limit`` mm by pairing opposite-facing surface samples.
 
     Points are sampled on the surface (about 16 per limit² of area); a sample is thin
     when a sample on a surface facing the other way lies within ``limit`` of it, inside
     the material as seen from both, near its inward normal. The thickness is the
-    distance along the normal.
+    distance along the normal. ``shape``: as for :func:`underside`.
     """
-    area, n = mesh.areas_normals()
+    area, n = mesh.areas_normals() if shape is None else shape
     total = float(area.sum())
     if total <= 0:
         return Thin(math.inf, 0.0)

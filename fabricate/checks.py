@@ -285,11 +285,11 @@ def _crossing(mesh: Mesh, near: np.ndarray | None, pool: ThreadPoolExecutor | No
         # pymeshlab lets go of the GIL, so boxes are tested in parallel
         groups = [tested] if pool is None else _boxes(mesh, tested,
                                                       BOXES_PER_WORKER * _workers())
+    here = pool is None or near is not None  # one group, tested on this thread
 
     def results() -> Iterator[np.ndarray]:
-        if pool is None or isinstance(groups, list):
-            for faces in groups:
-                yield _crossing_among(mesh, faces)
+        if here:
+            yield from (_crossing_among(mesh, faces) for faces in groups)
             return
         # each box is tested as soon as it is cut, while the next are cut here (flower
         # n = 7: a core waited 0.25 s for all 16)
@@ -318,14 +318,9 @@ def _boxes(mesh: Mesh, faces: np.ndarray, n: int) -> Iterator[np.ndarray]:
     # every face's box once, in float32 (the positions are float32 values), an axis at
     # a time: the corners of all faces at once were 160 MB at 2M faces
     f = np.take(mesh.faces, faces, axis=0)
-    lo, hi = [], []
-    for axis in range(3):
-        x = np.take(mesh.vertices[:, axis].astype(np.float32), f)
-        lo.append(row_min(x))
-        hi.append(row_max(x))
-        del x
+    lo, hi = zip(*(_span(mesh.vertices[:, axis].astype(np.float32), f) for axis in range(3)))
     del f
-    yield from _halves(faces, lo, hi, n)
+    yield from _halves(faces, list(lo), list(hi), n)
 
 
 def _halves(faces: np.ndarray, lo: list[np.ndarray], hi: list[np.ndarray],
@@ -356,9 +351,10 @@ def _crossing_among(mesh: Mesh, faces: np.ndarray) -> np.ndarray:
     return faces[np.flatnonzero(ms.current_mesh().face_selection_array())]
 
 
-def _x_range(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
-    """(f,) float64 lowest and (f,) highest x of every face."""
-    x = np.take(mesh.vertices[:, 0], mesh.faces)
+def _span(coord: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(k,) lowest and (k,) highest of one coordinate ``coord`` (v,) over the corners of
+    each of ``faces`` (k, 3)."""
+    x = np.take(coord, faces)
     return row_min(x), row_max(x)
 
 
@@ -370,7 +366,7 @@ def meeting_boxes(mesh: Mesh, faces: np.ndarray) -> np.ndarray:
     if not len(faces):
         return np.zeros(0, dtype=np.int64)
     v, f = mesh.vertices, mesh.faces
-    lo_x, hi_x = _x_range(mesh)
+    lo_x, hi_x = _span(v[:, 0], f)
     mine = np.take(v, np.take(f, faces, axis=0), axis=0)
     lo, hi = mine.min(axis=1), mine.max(axis=1)
     # one box test per cluster of nearby faces, over the faces its x range meets only

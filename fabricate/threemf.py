@@ -154,21 +154,14 @@ def _object(ident: int, name: str, part: Part, colours: int) -> Iterator[bytes]:
 
 def _vertex_rows(v: np.ndarray) -> bytes:
     """``<vertex .../>`` rows of (k, 3) float64 positions holding float32 values."""
-    chars, keep = decimals(v.ravel())
-    w = chars.shape[1]
-    chars, keep = chars.reshape(len(v), 3, w), keep.reshape(len(v), 3, w)
-    return _rows([b'<vertex x="', (chars[:, 0], keep[:, 0]), b'" y="', (chars[:, 1], keep[:, 1]),
-                  b'" z="', (chars[:, 2], keep[:, 2]), b'"/>\n'], len(v))
+    return _rows([b"<vertex", *_attributes(decimals(v.ravel()), ("x", "y", "z")), b"/>\n"],
+                 len(v))
 
 
 def _triangle_rows(f: np.ndarray, col: np.ndarray | None, default: int | None) -> bytes:
     """``<triangle .../>`` rows of (k, 3) int64 faces; where ``col`` (k,) differs from
     ``default`` the row names its base material."""
-    chars, keep = integers(f.ravel())
-    w = chars.shape[1]
-    chars, keep = chars.reshape(len(f), 3, w), keep.reshape(len(f), 3, w)
-    parts: list = [b'<triangle v1="', (chars[:, 0], keep[:, 0]), b'" v2="',
-                   (chars[:, 1], keep[:, 1]), b'" v3="', (chars[:, 2], keep[:, 2]), b'"']
+    parts = [b"<triangle", *_attributes(integers(f.ravel()), ("v1", "v2", "v3"))]
     if col is not None:
         other = col != default
         if other.any():
@@ -176,6 +169,17 @@ def _triangle_rows(f: np.ndarray, col: np.ndarray | None, default: int | None) -
             parts += [(b' pid="1" p1="', other), (c, k & other[:, None]), (b'"', other)]
     parts.append(b"/>\n")
     return _rows(parts, len(f))
+
+
+def _attributes(text: tuple[np.ndarray, np.ndarray], names: Sequence[str]) -> list:
+    """:func:`_rows` parts of one attribute a name, from the fields ``text`` (chars and
+    keep, (k n, w) each, as :func:`integers` and :func:`decimals` give them) of a row's
+    ``n`` values one after another."""
+    chars, keep = (a.reshape(-1, len(names), a.shape[1]) for a in text)
+    parts: list = []
+    for i, name in enumerate(names):
+        parts += [f' {name}="'.encode(), (chars[:, i], keep[:, i]), b'"']
+    return parts
 
 
 def _rows(parts: list, k: int) -> bytes:

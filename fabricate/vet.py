@@ -66,11 +66,13 @@ def check(mesh: Mesh, profile: Profile) -> tuple[dict[str, Any], list[str]]:
     size = hi - lo
     # measure it as it would stand: lowest point on the bed
     placed = Mesh(mesh.vertices - np.array([0.0, 0.0, lo[2]]), mesh.faces, mesh.source)
-    over, contact = analysis.underside(placed, profile.max_overhang, profile.nozzle_diameter)
+    shape = mesh.areas_normals()  # once for both: the lift onto the bed changes neither
+    over, contact = analysis.underside(placed, profile.max_overhang, profile.nozzle_diameter,
+                                       shape)
     # Slicers print walls down to about half the extrusion width as thin beads (PrusaSlicer's
     # Arachne); thinner ones are dropped.
     limit = profile.min_feature / 2.0
-    thin = analysis.thin_walls(placed, limit)
+    thin = analysis.thin_walls(placed, limit, shape=shape)
     problems = v.problems()
     bv = np.asarray(profile.build_volume)
     if np.any(size > bv):

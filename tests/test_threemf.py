@@ -63,16 +63,18 @@ def test_package_holds_the_mesh_exactly_as_lib3mf_reads_it(tmp_path, monkeypatch
     col = np.arange(len(f)) % 3 + (np.arange(len(f)) % 5 == 0) * 3  # 0..5, 1 the most common
     palette = [(255, 0, 0), (0, 255, 0), (0, 0, 255), (1, 2, 3), (4, 5, 6), (7, 8, 9)]
     part = threemf.Part(v.astype(np.float64), f, col)
-    data = threemf.package([part], palette, 'a "flöwer" <&>\x01', {"Application": "x & y",
-                                                                  "spec_sha256": "<ab>"},
-                           "urn:test", b"\x89PNG fake")
-    assert bytes(threemf.package([part], palette, 'a "flöwer" <&>\x01', {"Application": "x & y",
-                                                                     "spec_sha256": "<ab>"},
-                                 "urn:test", b"\x89PNG fake")) == bytes(data)  # deterministic
-    z = zipfile.ZipFile(BytesIO(bytes(data)))
+
+    def made():
+        return bytes(threemf.package([part], palette, 'a "flöwer" <&>\x01',
+                                     {"Application": "x & y", "spec_sha256": "<ab>"},
+                                     "urn:test", b"\x89PNG fake"))
+
+    data = made()
+    assert made() == data  # deterministic
+    z = zipfile.ZipFile(BytesIO(data))
     assert z.testzip() is None  # every entry's CRC, as Python's zipfile checks it
     assert z.read("Metadata/thumbnail.png") == b"\x89PNG fake"
-    model, warnings = read_3mf_strict(bytes(data), tmp_path)
+    model, warnings = read_3mf_strict(data, tmp_path)
     assert warnings == []
     objs = model.GetMeshObjects()
     assert objs.MoveNext()
