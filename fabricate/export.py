@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import os
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -113,11 +113,12 @@ _STL_RECORD = np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
 def threemf_bytes(mesh: Mesh, title: str, metadata: dict[str, str],
                   colors: np.ndarray | None = None,
                   palette: Sequence[tuple[int, int, int]] = (),
-                  thumbnail: bytes | None = None) -> bytearray:
+                  thumbnail: bytes | Callable[[], bytes] | None = None) -> bytearray:
     """A 3MF package with one mesh object, unit millimetre, and ``metadata`` in the model.
 
     ``colors`` (f,) int64 indexes ``palette`` per triangle (core-spec base materials
-    with display colours); ``thumbnail`` is a PNG stored as the package thumbnail.
+    with display colours); ``thumbnail`` is a PNG stored as the package thumbnail
+    (or a function giving it: see threemf.package).
     """
     return threemf.package([threemf.Part(mesh.vertices, mesh.faces, colors)], palette, title,
                            metadata, METADATA_NAMESPACE, thumbnail)
@@ -125,7 +126,8 @@ def threemf_bytes(mesh: Mesh, title: str, metadata: dict[str, str],
 
 def threemf_parts_bytes(parts: Sequence[Mesh], part_colors: Sequence[int],
                         palette: Sequence[tuple[int, int, int]], title: str,
-                        metadata: dict[str, str], thumbnail: bytes | None = None) -> bytearray:
+                        metadata: dict[str, str],
+                        thumbnail: bytes | Callable[[], bytes] | None = None) -> bytearray:
     """A 3MF whose one object is made of ``parts``, one closed mesh per colour.
 
     Each part is its own mesh object with its colour; a components object holds

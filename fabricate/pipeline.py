@@ -321,9 +321,10 @@ class _Products:
     (flower n = 6, when lib3mf wrote the 3MF: 0.7 s of preview and 2.7 s of 3MF,
     otherwise after the checks). :meth:`of` gives those of the mesh built, starting
     them again where mending or a re-roll changed the mesh; work for a mesh left
-    behind stops at its next step. Started only then, after the checks, the preview
-    is drawn on a second thread and the 3MF's thumbnail drawn small for it, so that
-    the 3MF waits for neither.
+    behind stops at its next step. The preview is drawn on a second thread, beside
+    the 3MF's model, whose thumbnail is shrunk from it as the package's last entry:
+    made one after the other, the 3MF was the last of the build's work, on one core
+    (flower n = 7: 1.3 s).
     """
 
     def __init__(self, spec: Spec, spec_hash: str, seg: Segments, poly: Polygons, png: bool,
@@ -335,20 +336,19 @@ class _Products:
         self._made: _Made | None = None
 
     def start(self, mesh: Mesh | None, plate_owner: np.ndarray,
-              parts: list[tuple[int, Mesh]] | None = None, after: bool = False) -> None:
+              parts: list[tuple[int, Mesh]] | None = None) -> None:
         """Make the products of ``mesh`` (``plate_owner``: see solids.plates; ``parts``:
-        the multi-material 3MF's, or None; ``after``: the checks are done); None: stop
-        making those started last."""
+        the multi-material 3MF's, or None); None: stop making those started last."""
         self._mesh = mesh
         self._made = made = None if mesh is None else _Made(Future(), Future(), Future())
         if mesh is not None:
-            self._pool.submit(self._make, mesh, plate_owner, parts, made, after)
+            self._pool.submit(self._make, mesh, plate_owner, parts, made)
 
     def of(self, mesh: Mesh, plate_owner: np.ndarray,
            parts: list[tuple[int, Mesh]] | None = None) -> _Made:
         """The products of ``mesh``: those made ahead if they are its, else started now."""
         if self._mesh is not mesh or self._made is None:
-            self.start(mesh, plate_owner, parts, after=True)
+            self.start(mesh, plate_owner, parts)
         assert self._made is not None
         return self._made
 
@@ -359,7 +359,7 @@ class _Products:
         self._drawing.shutdown(wait=True)
 
     def _make(self, mesh: Mesh, plate_owner: np.ndarray,
-              parts: list[tuple[int, Mesh]] | None, made: _Made, after: bool) -> None:
+              parts: list[tuple[int, Mesh]] | None, made: _Made) -> None:
         spec = self._spec
         mine = [made.colours, made.png, made.threemf]  # the futures set on this thread
         try:
@@ -373,17 +373,16 @@ class _Products:
             if self._mesh is not mesh:
                 return
             rgb = np.asarray(palette, dtype=np.uint8)[tri_color]
-            if self._png and self._threemf and after:
-                # nothing else runs now: drawn side by side, the preview and the 3MF
-                # share the cores (ABOP 1.24a n = 6: 9.75 -> 9.39 s)
+            thumb = None
+            if self._png and self._threemf:
                 mine.remove(made.png)
-                self._drawing.submit(self._draw, mesh, rgb, made)
-                thumb = preview.thumbnail_of(mesh, rgb)
+                shrunk: Future = Future()
+                self._drawing.submit(self._draw, mesh, rgb, made.png, shrunk)
+                thumb = shrunk.result
+            elif self._png:
+                made.png.set_result(preview.render(mesh, rgb))
             else:
-                # the thumbnail shrunk from the picture itself, not from its PNG
-                pic = preview.picture(mesh, rgb) if self._png else None
-                made.png.set_result(preview.png(pic) if pic is not None else None)
-                thumb = preview.thumbnail(pic) if pic is not None and self._threemf else None
+                made.png.set_result(None)
             if self._mesh is not mesh:
                 return
             made.threemf.set_result(_threemf(spec, mesh, tri_color, palette, parts, thumb,
@@ -393,11 +392,21 @@ class _Products:
                 if not f.done():
                     f.set_exception(e)
 
-    def _draw(self, mesh: Mesh, rgb: np.ndarray, made: _Made) -> None:
+    def _draw(self, mesh: Mesh, rgb: np.ndarray, png: Future, shrunk: Future) -> None:
+        """The preview's PNG and the 3MF's thumbnail, shrunk from the picture itself
+        (not from its PNG)."""
+        if self._mesh is not mesh:  # left behind: the 3MF waiting for it stops too
+            shrunk.cancel()
+            png.cancel()
+            return
         try:
-            made.png.set_result(preview.render(mesh, rgb))
+            pic = preview.picture(mesh, rgb)
+            shrunk.set_result(preview.thumbnail(pic))
+            png.set_result(preview.png(pic))
         except BaseException as e:
-            made.png.set_exception(e)
+            for f in (shrunk, png):
+                if not f.done():
+                    f.set_exception(e)
 
 
 def _files(spec: Spec, out_dir: Path, mesh: Mesh, normals: np.ndarray, png: bytes | None,
@@ -414,10 +423,10 @@ def _files(spec: Spec, out_dir: Path, mesh: Mesh, normals: np.ndarray, png: byte
 
 
 def _threemf(spec: Spec, mesh: Mesh, tri_color: np.ndarray, palette: list[tuple[int, int, int]],
-             parts: list[tuple[int, Mesh]] | None, thumb: bytes | None,
+             parts: list[tuple[int, Mesh]] | None, thumb: Callable[[], bytes] | None,
              spec_hash: str) -> bytearray:
     """The 3MF's bytes: the mesh with its triangle colours, or one part per colour,
-    with ``thumb`` (PNG) as its thumbnail."""
+    with ``thumb()`` (PNG) as its thumbnail."""
     meta = {"Application": f"fabricate {__version__}", "spec_sha256": spec_hash}
     if parts is not None:
         # part colours are colour keys: the palette indexes them directly

@@ -161,15 +161,6 @@ def thumbnail(img: Image.Image, size: tuple[int, int] = (256, 256)) -> bytes:
     return _on_canvas(small, size)
 
 
-def thumbnail_of(mesh: Mesh, face_rgb: np.ndarray, size: tuple[int, int] = (256, 256),
-                 full: tuple[int, int] = (800, 600)) -> bytes:
-    """:func:`thumbnail` of the :func:`picture` of ``full`` size, drawn small
-    rather than shrunk from it, without waiting for the picture."""
-    scale = min(size[0] / full[0], size[1] / full[1])
-    w, h = max(1, round(full[0] * scale)), max(1, round(full[1] * scale))
-    return _on_canvas(picture(mesh, face_rgb, (w, h)), size)
-
-
 def _on_canvas(img: Image.Image, size: tuple[int, int]) -> bytes:
     """PNG bytes of ``img`` centred on a background canvas of ``size``."""
     canvas = Image.new("RGB", size, BACKGROUND)

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import re
 import struct
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,7 +42,8 @@ class Part:
 
 
 def package(parts: Sequence[Part], palette: Sequence[tuple[int, int, int]], title: str,
-            metadata: dict[str, str], namespace: str, thumbnail: bytes | None = None,
+            metadata: dict[str, str], namespace: str,
+            thumbnail: bytes | Callable[[], bytes] | None = None,
             combine: bool = False) -> bytearray:
     """The bytes of a 3MF package in millimetres holding ``parts``.
 
@@ -50,7 +51,9 @@ def package(parts: Sequence[Part], palette: Sequence[tuple[int, int, int]], titl
     them. Colours are core-spec base materials of ``palette``: each object takes its
     most common one, and only the triangles of another colour name theirs.
     ``metadata`` names outside the core's set are written in ``namespace``;
-    ``thumbnail`` (PNG) becomes the package thumbnail.
+    ``thumbnail`` (PNG) becomes the package thumbnail; given as a function, it is
+    called once the model is deflated, its entry being the package's last: the
+    picture it is shrunk from may be drawn meanwhile.
     """
     for p in parts:
         if len(p.vertices) and np.abs(p.vertices).max() >= 1e9:
@@ -107,8 +110,12 @@ def package(parts: Sequence[Part], palette: Sequence[tuple[int, int, int]], titl
     entries = [("[Content_Types].xml", [types.encode()]), ("_rels/.rels", ["".join(rels).encode()]),
                ("3D/3dmodel.model", chunks())]
     if thumbnail:
-        entries.append(("Metadata/thumbnail.png", [bytes(thumbnail)]))
+        entries.append(("Metadata/thumbnail.png", _late(thumbnail)))
     return _zip(entries)
+
+
+def _late(data: bytes | Callable[[], bytes]) -> Iterator[bytes]:
+    yield bytes(data() if callable(data) else data)
 
 
 def _metadata(name: str, value: str) -> str:

@@ -11,7 +11,7 @@ import pytest
 from PIL import Image
 from typer.testing import CliRunner
 
-from fabricate import colors, pipeline, profiles, spec, turtle
+from fabricate import colors, pipeline, preview, profiles, spec, turtle
 from fabricate.cli import app
 from fabricate.segments import radial_copies
 
@@ -124,6 +124,8 @@ def test_thumbnail_is_a_png_with_the_opc_relationship(depth_build):
     pic = Image.open(out / "c.png")
     assert pic.format == "PNG" and pic.size == (800, 600)
     assert len(pic.convert("RGB").getcolors(maxcolors=1 << 24)) > 50  # shaded, coloured, not blank
+    # the thumbnail is the preview itself, shrunk (PNG keeps every pixel)
+    assert z.read("Metadata/thumbnail.png") == preview.thumbnail(pic.convert("RGB"))
 
 
 @pytest.fixture(scope="module")
