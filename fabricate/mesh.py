@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import manifold3d as m3d
@@ -127,6 +128,24 @@ def _stand_for(built: np.ndarray, motion: np.ndarray, sources: Sources, copies: 
     their section, then by ``placement`` (R (3, 3), t (3,): p -> R p + t, None for
     none). Matched by both end points, as two capsules can share a midpoint.
     """
+    kept = sources.kept
+    tree = _targets(sources, copies, placement)
+    rot, shift = motion[:, :3], motion[:, 3]
+    a = np.einsum("ri,rij->rj", kept.start[built], rot) + shift
+    b = np.einsum("ri,rij->rj", kept.end[built], rot) + shift
+    d1, s1 = tree.query(np.hstack([a, b]))
+    d2, s2 = tree.query(np.hstack([b, a]))
+    dist, stands = np.minimum(d1, d2), np.where(d1 <= d2, s1, s2)
+    n = len(kept)
+    if len(dist) and (dist.max() > STAND_REACH
+                      or np.any(kept.radius[stands % n] != kept.radius[built])):
+        raise GeometryError("a shared sub-structure was placed where no capsule is (a bug)")
+    return stands % n, stands // n
+
+
+def _targets(sources: Sources, copies: int, placement: tuple[np.ndarray, np.ndarray] | None):
+    """The KD-tree of the kept capsules' end points (6-vectors) where each section's
+    copy lies, moved by ``placement`` (see :func:`_stand_for`): made once."""
     from scipy.spatial import cKDTree
 
     kept = sources.kept
@@ -139,17 +158,7 @@ def _stand_for(built: np.ndarray, motion: np.ndarray, sources: Sources, copies: 
             turn = r @ rotation_z(360.0 * k / copies)
             targets.append(np.hstack([kept.start @ turn.T + t, kept.end @ turn.T + t]))
         tree = sources._targets[key] = cKDTree(np.vstack(targets))
-    rot, shift = motion[:, :3], motion[:, 3]
-    a = np.einsum("ri,rij->rj", kept.start[built], rot) + shift
-    b = np.einsum("ri,rij->rj", kept.end[built], rot) + shift
-    d1, s1 = tree.query(np.hstack([a, b]))
-    d2, s2 = tree.query(np.hstack([b, a]))
-    dist, stands = np.minimum(d1, d2), np.where(d1 <= d2, s1, s2)
-    n = len(kept)
-    if len(dist) and (dist.max() > STAND_REACH
-                      or np.any(kept.radius[stands % n] != kept.radius[built])):
-        raise GeometryError("a shared sub-structure was placed where no capsule is (a bug)")
-    return stands % n, stands // n
+    return tree
 
 
 # Faces per chunk where per-face arrays of a whole mesh are made a chunk at a time
@@ -242,36 +251,54 @@ def from_pieces(core: m3d.Manifold, outer: m3d.Manifold, turns: np.ndarray, cut_
     from_pieces' 1.1), for the same positions to the bit.
     """
     copies = len(turns)
-    verts, faces, source, section, piece, seam = [], [], [], [], [], []
-    offset = 0
+    mm = outer.to_mesh64()
+    v_out, f_out = _geometry(mm)
+    run_ids, per_run, motion = _runs(mm)
+    del mm
+    # what every copy of the outer part shares: its faces but the cut's, and the cut's
+    # vertices
+    keep_out = np.repeat(run_ids, per_run) != cut_id
+    f_kept, seam_out = f_out[keep_out], np.unique(f_out[~keep_out])
+    del f_out
+    if sources.kept is not None:
+        _targets(sources, copies, None)  # made here once, not on both threads
 
-    def pieces() -> Iterator[tuple]:
-        yield _arrays(core.to_mesh64(), sources, copies, None)
-        mm = outer.to_mesh64()
-        v, f = _geometry(mm)
-        run_ids, per_run, motion = _runs(mm)
-        del mm
-        ids = np.repeat(run_ids, per_run)
-        for turn in turns:
-            src, sec = _run_meta(run_ids, motion @ turn.T, sources, copies, None)
-            yield turned_points(v, turn), f, ids, np.repeat(src, per_run), np.repeat(sec, per_run)
-
-    for k, (v, f, ids, src, sec) in enumerate(pieces(), start=-1):
+    def core_piece() -> tuple:
+        v, f, ids, src, sec = _arrays(core.to_mesh64(), sources, copies, None)
         keep = ids != cut_id
-        verts.append(v)
-        faces.append(f[keep] + offset)
-        source.append(src[keep])
-        section.append(sec[keep])
-        piece.append(np.full(int(np.count_nonzero(keep)), k, dtype=np.int64))
-        seam.append(np.unique(f[~keep]) + offset)
-        offset += len(v)
-    # each list freed once joined: at 2M faces they are 100 MB, and this is the
-    # build's peak
-    v = np.vstack(verts)
-    del verts
-    snapped, first = _merge_equal(
-        _snap(v + np.asarray(place(*box(v)), dtype=np.float64)))
+        return v, f[keep], src[keep], sec[keep], np.unique(f[~keep])
+
+    def copy_piece(turn: np.ndarray) -> tuple:
+        src, sec = _run_meta(run_ids, motion @ turn.T, sources, copies, None)
+        return turned_points(v_out, turn), np.repeat(src, per_run)[keep_out], \
+            np.repeat(sec, per_run)[keep_out]
+
+    # the pieces are made on two threads: numpy lets go of the GIL, and this ran on
+    # one core while the other waited (flower n = 7: 1.1 s)
+    with ThreadPoolExecutor(2) as pool:
+        made = [pool.submit(core_piece)] + [pool.submit(copy_piece, t) for t in turns]
+        v_core, f_core, src_core, sec_core, seam_core = made[0].result()
+        pieces = [m.result() for m in made[1:]]
+        del made
+        n_core, n_out = len(v_core), len(v_out)
+        verts = [v_core] + [v for v, _, _ in pieces]
+        faces = [f_core] + [f_kept + (n_core + k * n_out) for k in range(copies)]
+        source = [src_core] + [src for _, src, _ in pieces]
+        section = [sec_core] + [sec for _, _, sec in pieces]
+        piece = [np.full(len(f_core), -1, dtype=np.int64)] + [
+            np.full(len(f_kept), k, dtype=np.int64) for k in range(copies)]
+        seam = [seam_core] + [seam_out + (n_core + k * n_out) for k in range(copies)]
+        del pieces, v_core, f_core, src_core, sec_core
+        # each list freed once joined: at 2M faces they are 100 MB, and this is the
+        # build's peak
+        v = np.vstack(verts)
+        del verts
+        shift = np.asarray(place(*box(v)), dtype=np.float64)
+        half = len(v) // 2
+        snapped = np.concatenate(list(pool.map(lambda part: _snap(part + shift),
+                                               (v[:half], v[half:]))))
     del v
+    snapped, first = _merge_equal(snapped)
     f = np.vstack(faces)
     del faces
     f = first[f]
@@ -445,18 +472,38 @@ def _compacted(verts: np.ndarray, faces: np.ndarray, source: np.ndarray,
 def _first_equal(verts: np.ndarray) -> np.ndarray:
     """(v,) int64: for each position of (v, 3) float32, the first vertex at the same one.
 
-    Positions are grouped by a hash of their bits (numpy's unique on one integer
-    is hash-based, ten times faster than on rows), and the grouping verified.
+    Positions are grouped by a hash of their bits, sorted (stably, so the first of a
+    group comes first), each half of the hash's range on a thread of its own (numpy's
+    sort lets go of the GIL: flower n = 7, 1.1M positions, 0.25-0.30 s with np.unique
+    on one core, 0.10-0.13 s), and the grouping verified.
     """
     bits = verts.view(np.uint32).astype(np.uint64)
     key = bits[:, 0] * np.uint64(0x9E3779B97F4A7C15) ^ bits[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F) \
         ^ bits[:, 2] * np.uint64(0x165667B19E3779F9)
-    _, index, inverse = np.unique(key, return_index=True, return_inverse=True)
-    first = index[inverse.reshape(-1)].astype(np.int64)
+    del bits
+    high = key >= np.uint64(1 << 63)
+    first = np.empty(len(key), dtype=np.int64)
+    with ThreadPoolExecutor(2) as pool:
+        for at, firsts in pool.map(lambda at: (at, _firsts(key[at], at)),
+                                   (np.flatnonzero(~high), np.flatnonzero(high))):
+            first[at] = firsts
     if not np.array_equal(verts[first], verts):  # a hash collision: group exactly
         _, index, inverse = np.unique(verts, axis=0, return_index=True, return_inverse=True)
         first = index[inverse.reshape(-1)].astype(np.int64)
     return first
+
+
+def _firsts(key: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """(k,) int64: for each of ``key`` (k,), the first of ``index`` (k,) increasing with
+    the same key."""
+    order = np.argsort(key, kind="stable")
+    ordered = key[order]
+    start = np.empty(len(ordered), dtype=bool)
+    start[:1] = True
+    np.not_equal(ordered[1:], ordered[:-1], out=start[1:])
+    out = np.empty(len(key), dtype=np.int64)
+    out[order] = index[order][start][np.cumsum(start) - 1]
+    return out
 
 
 def _proper(faces: np.ndarray) -> np.ndarray:

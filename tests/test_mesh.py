@@ -6,6 +6,7 @@ import pytest
 import trimesh
 
 from fabricate import checks
+from fabricate import mesh as mesh_module
 from fabricate.mesh import GRID, _runs, box, collapse_near, cross, weld
 
 from conftest import mesh_from
@@ -139,3 +140,18 @@ def test_cross_and_box_give_what_numpy_gives_to_the_bit():
     lo, hi = box(a)
     assert np.array_equal(lo, a.min(axis=0)) and np.array_equal(hi, a.max(axis=0))
     assert lo.shape == hi.shape == (3,)
+
+
+@pytest.mark.parametrize("collide", [False, True])
+def test_each_vertex_is_welded_to_the_first_at_its_position(monkeypatch, collide):
+    # 20,000 positions drawn from 5,000, so most repeat; where the hash groups
+    # wrongly (a collision, forced here), the positions are grouped exactly instead
+    rng = np.random.default_rng(3)
+    pool = rng.integers(-1000, 1000, (5000, 3)).astype(np.float32) * np.float32(GRID)
+    v = pool[rng.integers(0, len(pool), 20_000)]
+    if collide:
+        monkeypatch.setattr(mesh_module, "_firsts", lambda key, index: np.zeros_like(index))
+    first = mesh_module._first_equal(v)
+    seen: dict = {}
+    expect = [seen.setdefault(p.tobytes(), i) for i, p in enumerate(v)]
+    assert first.tolist() == expect
