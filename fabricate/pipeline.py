@@ -144,6 +144,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
     the 3MF as one closed volume per colour; ``preview_png`` renders ``<name>.png``
     (also the 3MF's thumbnail).
     """
+    heap.share_arenas()  # before the build's threads allocate
     tol = Tolerances.from_profile(profile)
     stage = _Stages(progress)
     out_dir = _prepare_out_dir(out_dir) if out_dir is not None else None
@@ -305,6 +306,11 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         products.close()
 
 
+# Faces from which a mesh's preview is drawn beside its 3MF also while it is checked
+# (see _Products).
+SIDE_BY_SIDE = 1_000_000
+
+
 @dataclass(frozen=True)
 class _Made:
     colours: Future  # (tri_color (f,) int64, colour keys (k,) int64, palette [(r, g, b)])
@@ -321,10 +327,12 @@ class _Products:
     (flower n = 6, when lib3mf wrote the 3MF: 0.7 s of preview and 2.7 s of 3MF,
     otherwise after the checks). :meth:`of` gives those of the mesh built, starting
     them again where mending or a re-roll changed the mesh; work for a mesh left
-    behind stops at its next step. The preview is drawn on a second thread, beside
-    the 3MF's model, whose thumbnail is shrunk from it as the package's last entry:
-    made one after the other, the 3MF was the last of the build's work, on one core
-    (flower n = 7: 1.3 s).
+    behind stops at its next step. After the checks, or for a large mesh, the
+    preview is drawn on a second thread, beside the 3MF's model, whose thumbnail is
+    shrunk from it as the package's last entry: made one after the other beside the
+    checks, the 3MF was the last of the build's work, on one core (flower n = 7:
+    1.3 s). For a smaller mesh the two are made one after the other: at once they
+    only added their memory (flower n = 5: +35 MB, to 350-400 MB).
     """
 
     def __init__(self, spec: Spec, spec_hash: str, seg: Segments, poly: Polygons, png: bool,
@@ -336,19 +344,20 @@ class _Products:
         self._made: _Made | None = None
 
     def start(self, mesh: Mesh | None, plate_owner: np.ndarray,
-              parts: list[tuple[int, Mesh]] | None = None) -> None:
+              parts: list[tuple[int, Mesh]] | None = None, after: bool = False) -> None:
         """Make the products of ``mesh`` (``plate_owner``: see solids.plates; ``parts``:
-        the multi-material 3MF's, or None); None: stop making those started last."""
+        the multi-material 3MF's, or None; ``after``: the checks are done); None: stop
+        making those started last."""
         self._mesh = mesh
         self._made = made = None if mesh is None else _Made(Future(), Future(), Future())
         if mesh is not None:
-            self._pool.submit(self._make, mesh, plate_owner, parts, made)
+            self._pool.submit(self._make, mesh, plate_owner, parts, made, after)
 
     def of(self, mesh: Mesh, plate_owner: np.ndarray,
            parts: list[tuple[int, Mesh]] | None = None) -> _Made:
         """The products of ``mesh``: those made ahead if they are its, else started now."""
         if self._mesh is not mesh or self._made is None:
-            self.start(mesh, plate_owner, parts)
+            self.start(mesh, plate_owner, parts, after=True)
         assert self._made is not None
         return self._made
 
@@ -359,7 +368,7 @@ class _Products:
         self._drawing.shutdown(wait=True)
 
     def _make(self, mesh: Mesh, plate_owner: np.ndarray,
-              parts: list[tuple[int, Mesh]] | None, made: _Made) -> None:
+              parts: list[tuple[int, Mesh]] | None, made: _Made, after: bool) -> None:
         spec = self._spec
         mine = [made.colours, made.png, made.threemf]  # the futures set on this thread
         try:
@@ -373,16 +382,18 @@ class _Products:
             if self._mesh is not mesh:
                 return
             rgb = np.asarray(palette, dtype=np.uint8)[tri_color]
-            thumb = None
-            if self._png and self._threemf:
+            thumb: bytes | Callable[[], bytes] | None = None
+            if self._png and self._threemf and (after or len(mesh.faces) >= SIDE_BY_SIDE):
                 mine.remove(made.png)
                 shrunk: Future = Future()
                 self._drawing.submit(self._draw, mesh, rgb, made.png, shrunk)
                 thumb = shrunk.result
-            elif self._png:
-                made.png.set_result(preview.render(mesh, rgb))
             else:
-                made.png.set_result(None)
+                pic = preview.picture(mesh, rgb) if self._png else None
+                made.png.set_result(preview.png(pic) if pic is not None else None)
+                # the thumbnail shrunk from the picture itself, not from its PNG
+                if pic is not None and self._threemf:
+                    thumb = preview.thumbnail(pic)
             if self._mesh is not mesh:
                 return
             made.threemf.set_result(_threemf(spec, mesh, tri_color, palette, parts, thumb,
@@ -423,10 +434,10 @@ def _files(spec: Spec, out_dir: Path, mesh: Mesh, normals: np.ndarray, png: byte
 
 
 def _threemf(spec: Spec, mesh: Mesh, tri_color: np.ndarray, palette: list[tuple[int, int, int]],
-             parts: list[tuple[int, Mesh]] | None, thumb: Callable[[], bytes] | None,
+             parts: list[tuple[int, Mesh]] | None, thumb: bytes | Callable[[], bytes] | None,
              spec_hash: str) -> bytearray:
     """The 3MF's bytes: the mesh with its triangle colours, or one part per colour,
-    with ``thumb()`` (PNG) as its thumbnail."""
+    with ``thumb`` (PNG, or a function giving it) as its thumbnail."""
     meta = {"Application": f"fabricate {__version__}", "spec_sha256": spec_hash}
     if parts is not None:
         # part colours are colour keys: the palette indexes them directly
