@@ -7,6 +7,11 @@ added on top of what the heap kept (flower n = 5: the whole build's peak 470-500
 MB, of which over 100 MB were kept free pages). ``malloc_trim`` returns the free
 pages wherever they lie in the heap. Where the C library has no ``malloc_trim``
 (not glibc) this does nothing.
+
+glibc also gives each thread that allocates an arena of its own, up to eight per
+core, and what one thread frees stays in its arena for it: the threads of a build
+(checks, products, the pieces of a placed whole) each kept their own free memory
+(flower n = 5: peaks of 315-356 MB, 290-311 MB with two arenas).
 """
 
 from __future__ import annotations
@@ -21,6 +26,24 @@ def release() -> None:
     trim = _malloc_trim()
     if trim is not None:
         trim(0)
+
+
+# glibc's mallopt parameter for the number of arenas (malloc.h)
+_M_ARENA_MAX = -8
+
+
+def share_arenas(arenas: int = 2) -> None:
+    """Let the threads allocate from ``arenas`` arenas at most (see the module's
+    docstring); called before a build starts its threads, as glibc fixes its limit
+    once it has more than eight arenas. Not glibc: nothing."""
+    name = ctypes.util.find_library("c")
+    try:
+        mallopt = ctypes.CDLL(name).mallopt
+    except (OSError, AttributeError, TypeError):
+        return
+    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+    mallopt.restype = ctypes.c_int
+    mallopt(_M_ARENA_MAX, arenas)
 
 
 @functools.lru_cache(maxsize=1)

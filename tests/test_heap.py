@@ -1,3 +1,4 @@
+import subprocess
 import sys
 
 import numpy as np
@@ -22,3 +23,26 @@ def test_release_hands_freed_heap_pages_back():
     heap.release()
     assert before - rss_mb() > 64
     assert all(b.sum() == 8192.0 for b in blocks)  # what is still held is untouched
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux") or heap._malloc_trim() is None,
+                    reason="glibc's malloc_stats")
+@pytest.mark.parametrize("shared", [False, True])
+def test_threads_share_two_arenas(shared):
+    # eight threads allocating: glibc gives them arenas of their own unless limited;
+    # malloc_stats (glibc's own count, on stderr) names each arena
+    code = (
+        "import ctypes, ctypes.util, threading\n"
+        "import numpy as np\n"
+        "from fabricate import heap\n"
+        f"if {shared}:\n"
+        "    heap.share_arenas()\n"
+        "def work():\n"
+        "    blocks = [np.ones(4096) for _ in range(200)]\n"
+        "ts = [threading.Thread(target=work) for _ in range(8)]\n"
+        "[t.start() for t in ts]\n"
+        "[t.join() for t in ts]\n"
+        "ctypes.CDLL(ctypes.util.find_library('c')).malloc_stats()\n")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    arenas = run.stderr.count("Arena ")
+    assert arenas <= 2 if shared else arenas > 2
