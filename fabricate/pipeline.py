@@ -231,10 +231,6 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
                                             "volume: " + "; ".join(pv.problems()))
             made = products.of(mesh, info["plate_owner"], parts_3mf)
             tri_color, color_keys, palette = made.colours.result()
-        png = None
-        if preview_png:
-            with stage("preview"):
-                png = made.png.result()
         with stage("analysis"):
             # computed once for the analysis and the STL (flower n = 7: 0.16 s each)
             shape = mesh.areas_normals()
@@ -292,9 +288,14 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
             with stage("export"):
                 export.remove_stale_parts(out_dir, spec.name)
                 with export.Publication() as files:
-                    for path, data in _files(spec, out_dir, mesh, shape[1], png, made.threemf):
+                    for path, data in _files(spec, out_dir, mesh, shape[1],
+                                             made.png if preview_png else None, made.threemf):
                         files.add(path, data)
                 outputs += files.paths
+        png = None
+        if preview_png:
+            with stage("preview"):  # drawn by now where the files were written
+                png = made.png.result()
         rep["seconds"] = {k: round(v, 4) for k, v in stage.seconds.items()}
         rep["seconds"]["total"] = round(sum(stage.seconds.values()), 4)
         if out_dir is not None:
@@ -331,8 +332,9 @@ class _Products:
     preview is drawn on a second thread, beside the 3MF's model, whose thumbnail is
     shrunk from it as the package's last entry: made one after the other beside the
     checks, the 3MF was the last of the build's work, on one core (flower n = 7:
-    1.3 s). For a smaller mesh the two are made one after the other: at once they
-    only added their memory (flower n = 5: +35 MB, to 350-400 MB).
+    1.3 s). For a smaller mesh the two are made one after the other, the 3MF's model
+    first and the picture for its thumbnail last: at once they only added their
+    memory (flower n = 5: +35 MB, to 350-400 MB).
     """
 
     def __init__(self, spec: Spec, spec_hash: str, seg: Segments, poly: Polygons, png: bool,
@@ -382,22 +384,31 @@ class _Products:
             if self._mesh is not mesh:
                 return
             rgb = np.asarray(palette, dtype=np.uint8)[tri_color]
-            thumb: bytes | Callable[[], bytes] | None = None
+            thumb: Callable[[], bytes] | None = None
+            drawn: list = []  # the picture, where it is drawn for the thumbnail here
             if self._png and self._threemf and (after or len(mesh.faces) >= SIDE_BY_SIDE):
                 mine.remove(made.png)
                 shrunk: Future = Future()
                 self._drawing.submit(self._draw, mesh, rgb, made.png, shrunk)
                 thumb = shrunk.result
+            elif self._png and self._threemf:
+                # the 3MF's model first, then the picture, for its thumbnail (shrunk
+                # from the picture itself, not from its PNG) and the preview: the
+                # picture is the shorter of the two to end the build with (flower
+                # n = 5: 0.3 s against the 3MF's 0.5)
+                def small() -> bytes:
+                    drawn.append(preview.picture(mesh, rgb))
+                    return preview.thumbnail(drawn[0])
+
+                thumb = small
             else:
-                pic = preview.picture(mesh, rgb) if self._png else None
-                made.png.set_result(preview.png(pic) if pic is not None else None)
-                # the thumbnail shrunk from the picture itself, not from its PNG
-                if pic is not None and self._threemf:
-                    thumb = preview.thumbnail(pic)
+                made.png.set_result(preview.render(mesh, rgb) if self._png else None)
             if self._mesh is not mesh:
                 return
             made.threemf.set_result(_threemf(spec, mesh, tri_color, palette, parts, thumb,
                                              self._hash) if self._threemf else None)
+            if drawn:
+                made.png.set_result(preview.png(drawn[0]))
         except BaseException as e:  # raised where the build asks for the product
             for f in mine:
                 if not f.done():
@@ -420,24 +431,24 @@ class _Products:
                     f.set_exception(e)
 
 
-def _files(spec: Spec, out_dir: Path, mesh: Mesh, normals: np.ndarray, png: bytes | None,
+def _files(spec: Spec, out_dir: Path, mesh: Mesh, normals: np.ndarray, png: Future | None,
            threemf: Future) -> Iterator[tuple[Path, bytes]]:
     """Every output file's path and bytes, the STL's made (and written by the caller)
-    while the 3MF is still being made on its thread."""
+    while the 3MF and the preview are still being made on their threads."""
     if "stl" in spec.formats:
         yield (out_dir / f"{spec.name}.stl",
                export.stl_bytes(mesh, f"fabricate {__version__} {spec.name}", normals))
     if "3mf" in spec.formats:
         yield out_dir / f"{spec.name}.3mf", threemf.result()
-    if png:
-        yield out_dir / f"{spec.name}.png", png
+    if png is not None and png.result() is not None:
+        yield out_dir / f"{spec.name}.png", png.result()
 
 
 def _threemf(spec: Spec, mesh: Mesh, tri_color: np.ndarray, palette: list[tuple[int, int, int]],
-             parts: list[tuple[int, Mesh]] | None, thumb: bytes | Callable[[], bytes] | None,
+             parts: list[tuple[int, Mesh]] | None, thumb: Callable[[], bytes] | None,
              spec_hash: str) -> bytearray:
     """The 3MF's bytes: the mesh with its triangle colours, or one part per colour,
-    with ``thumb`` (PNG, or a function giving it) as its thumbnail."""
+    with ``thumb()`` (PNG) as its thumbnail."""
     meta = {"Application": f"fabricate {__version__}", "spec_sha256": spec_hash}
     if parts is not None:
         # part colours are colour keys: the palette indexes them directly
