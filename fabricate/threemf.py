@@ -115,6 +115,7 @@ def package(parts: Sequence[Part], palette: Sequence[tuple[int, int, int]], titl
 
 
 def _late(data: bytes | Callable[[], bytes]) -> Iterator[bytes]:
+    """An entry's bytes, asked for only once the entries before it are written."""
     yield bytes(data() if callable(data) else data)
 
 
