@@ -111,6 +111,40 @@ def test_topology_agrees_with_trimesh():
         assert 2 * (t.bodies - t.genus) == tm.euler_number and t.genus == genus
 
 
+def test_pinches_are_the_vertices_of_more_than_one_fan():
+    # a chain of icospheres, each touching the next at one vertex, and spheres that
+    # touch nothing: the pinches are the touching vertices, counted against fans found
+    # by walking each vertex's corners here, one by one
+    ball = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+    top, bottom = np.argmax(ball.vertices[:, 2]), np.argmin(ball.vertices[:, 2])
+    parts, z = [], 0.0
+    for _ in range(4):
+        parts.append(ball.copy().apply_translation((0.0, 0.0, z - ball.vertices[bottom, 2])))
+        z += ball.vertices[top, 2] - ball.vertices[bottom, 2]
+    parts.append(ball.copy().apply_translation((5.0, 0.0, 0.0)))
+    chain = trimesh.util.concatenate(parts)
+    mesh = weld(np.asarray(chain.vertices, np.float32), chain.faces)
+    t = checks.topology(mesh)
+    f = mesh.faces
+    fans = []
+    for v in range(len(mesh.vertices)):
+        ring = {int(f[i, (np.flatnonzero(f[i] == v)[0] + 1) % 3]):
+                int(f[i, (np.flatnonzero(f[i] == v)[0] + 2) % 3])
+                for i in np.flatnonzero((f == v).any(axis=1))}
+        count, left = 0, set(ring)
+        while left:  # each fan is a cycle of the next vertex around v
+            count += 1
+            w = left.pop()
+            while ring[w] in left:
+                w = ring[w]
+                left.discard(w)
+        fans.append(count)
+    pinch = np.flatnonzero(np.array(fans) > 1)
+    assert len(pinch) == 3 and t.non_manifold_vertices == 3
+    assert list(t.bad_faces) == list(np.flatnonzero(np.isin(f, pinch).any(axis=1)))
+    assert t.bodies == 2  # the chain is one body through its pinches
+
+
 def test_a_pinch_where_two_bodies_share_a_vertex():
     a = trimesh.creation.box((2, 2, 2))
     corner = np.argmax(a.vertices.sum(axis=1))  # (1, 1, 1)
