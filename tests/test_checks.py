@@ -112,9 +112,9 @@ def test_topology_agrees_with_trimesh():
 
 
 def test_pinches_are_the_vertices_of_more_than_one_fan():
-    # a chain of icospheres, each touching the next at one vertex, and spheres that
-    # touch nothing: the pinches are the touching vertices, counted against fans found
-    # by walking each vertex's corners here, one by one
+    # a chain of four icospheres, each touching the next at one vertex, and one that
+    # touches nothing: the pinches are the touching vertices, counted against fans
+    # found by walking each vertex's corners here, one by one
     ball = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
     top, bottom = np.argmax(ball.vertices[:, 2]), np.argmin(ball.vertices[:, 2])
     parts, z = [], 0.0

@@ -64,20 +64,17 @@ def test_package_holds_the_mesh_exactly_as_lib3mf_reads_it(tmp_path, monkeypatch
     palette = [(255, 0, 0), (0, 255, 0), (0, 0, 255), (1, 2, 3), (4, 5, 6), (7, 8, 9)]
     part = threemf.Part(v.astype(np.float64), f, col)
 
-    def made():
+    def made(thumbnail=b"\x89PNG fake"):
         return bytes(threemf.package([part], palette, 'a "flöwer" <&>\x01',
                                      {"Application": "x & y", "spec_sha256": "<ab>"},
-                                     "urn:test", b"\x89PNG fake"))
+                                     "urn:test", thumbnail))
 
     data = made()
     assert made() == data  # deterministic
     # a thumbnail given as a function is read once the model is deflated, as the
     # package's last entry: the same bytes
     asked = []
-    late = bytes(threemf.package([part], palette, 'a "flöwer" <&>\x01',
-                                 {"Application": "x & y", "spec_sha256": "<ab>"},
-                                 "urn:test", lambda: asked.append(1) or b"\x89PNG fake"))
-    assert late == data and asked == [1]
+    assert made(lambda: asked.append(1) or b"\x89PNG fake") == data and asked == [1]
     assert zipfile.ZipFile(BytesIO(data)).namelist()[-1] == "Metadata/thumbnail.png"
     z = zipfile.ZipFile(BytesIO(data))
     assert z.testzip() is None  # every entry's CRC, as Python's zipfile checks it
