@@ -29,16 +29,19 @@ def test_release_hands_freed_heap_pages_back():
                     reason="glibc's malloc_stats")
 @pytest.mark.parametrize("shared", [False, True])
 def test_threads_share_two_arenas(shared):
-    # eight threads allocating: glibc gives them arenas of their own unless limited;
-    # malloc_stats (glibc's own count, on stderr) names each arena
+    # eight threads allocating at once (each holds its blocks until all have theirs,
+    # so none hands its arena on by exiting): glibc gives them arenas of their own
+    # unless limited; malloc_stats (glibc's own count, on stderr) names each arena
     code = (
         "import ctypes, ctypes.util, threading\n"
         "import numpy as np\n"
         "from fabricate import heap\n"
         f"if {shared}:\n"
         "    heap.share_arenas()\n"
+        "all_in = threading.Barrier(8)\n"
         "def work():\n"
         "    blocks = [np.ones(4096) for _ in range(200)]\n"
+        "    all_in.wait()\n"
         "ts = [threading.Thread(target=work) for _ in range(8)]\n"
         "[t.start() for t in ts]\n"
         "[t.join() for t in ts]\n"
