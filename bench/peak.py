@@ -6,10 +6,14 @@ the (large) parent across exec and overstates it.
 
 from __future__ import annotations
 
+import compileall
+import functools
+import importlib.util
 import re
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 WRAPPER = """
 import os, re, runpy, sys
@@ -44,6 +48,7 @@ def run(args: list[str], timeout: float | None = None):
 
     Returns (CompletedProcess or None on timeout, wall seconds, peak MB or None).
     """
+    _bytecode()
     t0 = time.perf_counter()
     r = run_group([sys.executable, "-c", WRAPPER, *args], timeout)
     if r is None:
@@ -51,6 +56,16 @@ def run(args: list[str], timeout: float | None = None):
     wall = time.perf_counter() - t0
     m = re.search(r"PEAK_KB (\d+)", r.stdout)
     return r, wall, (int(m.group(1)) / 1024.0 if m else None)
+
+
+@functools.lru_cache(maxsize=1)
+def _bytecode() -> None:
+    """fabricate's modules compiled once, before anything is timed: a ``pip install .``
+    holds their bytecode, but an editable tree where PYTHONDONTWRITEBYTECODE is set
+    (this project's machine) compiled every module at every start (0.07 s)."""
+    found = importlib.util.find_spec("fabricate")
+    if found is not None and found.origin:
+        compileall.compile_dir(str(Path(found.origin).parent), quiet=1)
 
 
 def run_group(cmd: list[str], timeout: float | None):
