@@ -36,23 +36,23 @@ def share_arenas(arenas: int = 2) -> None:
     """Let the threads allocate from ``arenas`` arenas at most (see the module's
     docstring); called before a build starts its threads, as glibc fixes its limit
     once it has more than eight arenas. Not glibc: nothing."""
-    name = ctypes.util.find_library("c")
-    try:
-        mallopt = ctypes.CDLL(name).mallopt
-    except (OSError, AttributeError, TypeError):
-        return
-    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
-    mallopt.restype = ctypes.c_int
-    mallopt(_M_ARENA_MAX, arenas)
+    mallopt = _glibc("mallopt", ctypes.c_int, ctypes.c_int)
+    if mallopt is not None:
+        mallopt(_M_ARENA_MAX, arenas)
 
 
-@functools.lru_cache(maxsize=1)
 def _malloc_trim():
-    name = ctypes.util.find_library("c")
+    return _glibc("malloc_trim", ctypes.c_size_t)
+
+
+@functools.lru_cache(maxsize=None)
+def _glibc(name: str, *argtypes):
+    """The C library's function ``name``, taking ``argtypes`` and returning an int,
+    looked up once; None where the library has none (not glibc)."""
     try:
-        trim = ctypes.CDLL(name).malloc_trim
+        function = getattr(ctypes.CDLL(ctypes.util.find_library("c")), name)
     except (OSError, AttributeError, TypeError):
         return None
-    trim.argtypes = [ctypes.c_size_t]
-    trim.restype = ctypes.c_int
-    return trim
+    function.argtypes = list(argtypes)
+    function.restype = ctypes.c_int
+    return function

@@ -393,9 +393,9 @@ class _Products:
                 thumb = shrunk.result
             elif self._png and self._threemf:
                 # the 3MF's model first, then the picture, for its thumbnail (shrunk
-                # from the picture itself, not from its PNG) and the preview: the
-                # picture is the shorter of the two to end the build with (flower
-                # n = 5: 0.3 s against the 3MF's 0.5)
+                # from the picture itself, not from its PNG) and the preview, whose
+                # PNG is made while the 3MF is written: the picture is the shorter of
+                # the two to end the build with (flower n = 5: 0.3 s against 0.5)
                 def small() -> bytes:
                     drawn.append(preview.picture(mesh, rgb))
                     return preview.thumbnail(drawn[0])
@@ -440,8 +440,9 @@ def _files(spec: Spec, out_dir: Path, mesh: Mesh, normals: np.ndarray, png: Futu
                export.stl_bytes(mesh, f"fabricate {__version__} {spec.name}", normals))
     if "3mf" in spec.formats:
         yield out_dir / f"{spec.name}.3mf", threemf.result()
-    if png is not None and png.result() is not None:
-        yield out_dir / f"{spec.name}.png", png.result()
+    drawn = png.result() if png is not None else None
+    if drawn is not None:
+        yield out_dir / f"{spec.name}.png", drawn
 
 
 def _threemf(spec: Spec, mesh: Mesh, tri_color: np.ndarray, palette: list[tuple[int, int, int]],

@@ -75,8 +75,8 @@ def test_package_holds_the_mesh_exactly_as_lib3mf_reads_it(tmp_path, monkeypatch
     # package's last entry: the same bytes
     asked = []
     assert made(lambda: asked.append(1) or b"\x89PNG fake") == data and asked == [1]
-    assert zipfile.ZipFile(BytesIO(data)).namelist()[-1] == "Metadata/thumbnail.png"
     z = zipfile.ZipFile(BytesIO(data))
+    assert z.namelist()[-1] == "Metadata/thumbnail.png"
     assert z.testzip() is None  # every entry's CRC, as Python's zipfile checks it
     assert z.read("Metadata/thumbnail.png") == b"\x89PNG fake"
     model, warnings = read_3mf_strict(data, tmp_path)
