@@ -535,17 +535,49 @@ def collapse_near(mesh: Mesh, faces: np.ndarray, radius: float) -> tuple[Mesh, n
     Returns the mended mesh and (s,) int64 indices in it of the faces that moved or
     were among ``faces`` (what :func:`checks.measure`'s ``near`` needs).
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
 
     f = mesh.faces
     faces = np.asarray(faces, dtype=np.int64)
-    nv = len(mesh.vertices)
     around = np.isin(f, np.unique(f[faces])).any(axis=1)
     region = np.unique(f[around])
     pairs = cKDTree(mesh.vertices[region]).query_pairs(radius, output_type="ndarray")
-    a, b = region[pairs[:, 0]], region[pairs[:, 1]]
+    return _merged(mesh, region[pairs[:, 0]], region[pairs[:, 1]], faces)
+
+
+def collapse_short(mesh: Mesh) -> Mesh:
+    """``mesh`` with its edges between neighbouring grid points collapsed (no
+    coordinate more than one step apart), and what collapses dropped.
+
+    Rounding leaves such edges where manifold3d's vertices lay closer than the grid:
+    their triangles are needles less than a step high, which survive collapse_slivers
+    (it takes edges shorter than one step) and fold against the faces they lean on
+    (ABOP 1.24a n = 6: 8 needles, 40 crossing faces; 2.8: 5; 1.25: 19 -> 3).
+    Collapsing them all moves the surface by less than two grid steps (30 nm); the
+    caller verifies the result, as ever.
+    """
+    v, f = mesh.vertices, mesh.faces
+    short = np.ones(f.shape, dtype=bool)  # edge k of a face runs from corner k to k + 1
+    for axis in range(3):
+        x = v[:, axis]
+        # grid values differ by whole steps, exactly
+        short &= np.abs(np.take(x, f[:, [1, 2, 0]]) - np.take(x, f)) < 1.5 * GRID
+    if not short.any():
+        return mesh
+    return _merged(mesh, f[short], f[:, [1, 2, 0]][short], np.zeros(0, dtype=np.int64))[0]
+
+
+def _merged(mesh: Mesh, a: np.ndarray, b: np.ndarray, faces: np.ndarray
+            ) -> tuple[Mesh, np.ndarray]:
+    """``mesh`` with vertex ``a[i]`` merged with ``b[i]`` ((k,) int64 each), each cluster
+    so joined into its lowest-numbered vertex, and the faces that collapse dropped (fins
+    too, see :func:`collapse_near`); and (s,) int64 the faces that moved or were among
+    ``faces`` (k,), numbered in it."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    f = mesh.faces
+    nv = len(mesh.vertices)
     _, label = connected_components(coo_matrix((np.ones(len(a)), (a, b)), shape=(nv, nv)),
                                     directed=False)
     keep_vertex = np.full(label.max() + 1, nv)

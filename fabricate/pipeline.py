@@ -22,8 +22,8 @@ import numpy as np
 from . import (__version__, analysis, checks, colors, export, finish, heap, instances,
                lsystem, materials, preview, reduce, report, solids, symmetry, turtle, union)
 from .errors import FabricateError, GeometryError, SpecError
-from .mesh import (GRID, Mesh, Sources, built_behind, collapse_near, collapse_slivers,
-                   from_manifold, from_pieces)
+from .mesh import (GRID, Mesh, Sources, built_behind, collapse_near, collapse_short,
+                   collapse_slivers, from_manifold, from_pieces)
 from .profiles import Profile, Tolerances
 from .segments import Polygons, Segments, radial_copies, radial_polygons
 from .spec import MAX_ITERATIONS, Spec
@@ -595,8 +595,12 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
     # Products are made ahead only of symmetric wholes: theirs come out clean (the
     # flower n = 5..7 and the seed tree mend nothing; the flower n = 5 at 0.1 mm
     # mends 4 defects, and its products are made again). Without symmetry mending
-    # is common (1.24a, 1.25, 2.8), and work made ahead in vain slowed the checks
-    # it shared the cores with (1.24a n = 6 4.9 -> 5.3-5.5 s).
+    # was common (1.24a, 1.25, 2.8), and work made ahead in vain slowed the checks
+    # it shared the cores with (1.24a n = 6 4.9 -> 5.3-5.5 s). Since the needles
+    # are collapsed (mesh.collapse_short) 1.24a mends nothing, yet made ahead its
+    # products still gained nothing (n = 6, 8 pairs against the same base: the
+    # collapse alone 7.61 -> 7.27 s, with products ahead 6.65 -> 6.65 s in a calmer
+    # stretch): beside the crossing tests both cores are busy already.
     on_whole = None if ahead is None or copies == 1 else (
         lambda mesh: ahead(mesh, plate_owner))
     # where the copies meet, for builds whose finish needs no whole solid (plates
@@ -706,8 +710,10 @@ def _whole(section: Callable[[], Any], copies: int, plan: _Plan, tol: Tolerances
             return placed
     solid, info = _finish(union.around(section(), copies), plan, tol.build_volume,
                           trimmed=cut)
-    mesh = from_manifold(solid, sources, copies, finish.motion(info["ops"]),
-                         collapse=copies == 1)
+    # the needles rounding leaves go before the checks: measured, they were most of
+    # what the builds without symmetry mended (see mesh.collapse_short)
+    mesh = collapse_short(from_manifold(solid, sources, copies, finish.motion(info["ops"]),
+                                        collapse=copies == 1))
     if not keep_solid:
         solid = info["exact_solid"] = None
     heap.release()

@@ -7,7 +7,7 @@ import trimesh
 
 from fabricate import checks
 from fabricate import mesh as mesh_module
-from fabricate.mesh import GRID, _runs, box, collapse_near, cross, weld
+from fabricate.mesh import GRID, _runs, box, collapse_near, collapse_short, cross, weld
 
 from conftest import mesh_from
 
@@ -48,6 +48,39 @@ def test_nothing_near_enough_leaves_the_mesh_alone():
     v = checks.measure(mesh)
     same, suspect = collapse_near(mesh, np.asarray(v.bad_faces), 1e-5)
     assert same is mesh and list(suspect) == list(v.bad_faces)
+
+
+def needled_ball(step):
+    """An icosphere on the grid with one face split at the grid point ``step`` (3,)
+    grid steps off a corner: three faces where there was one, two of them needles on
+    an edge between neighbouring grid points."""
+    ball = trimesh.creation.icosphere(subdivisions=2, radius=5.0)
+    v = np.round(np.asarray(ball.vertices, dtype=np.float64) / GRID) * GRID
+    f = np.asarray(ball.faces, dtype=np.int64)
+    a, b, c = f[0]
+    v = np.vstack([v, v[a] + GRID * np.asarray(step, dtype=np.float64)])
+    q = len(v) - 1
+    return weld(v, np.vstack([f[1:], [[a, b, q], [b, c, q], [c, a, q]]])), weld(v[:-1], f)
+
+
+@pytest.mark.parametrize("step", [(1, 0, 0), (1, 1, 0), (1, 1, -1), (-1, 1, 1)])
+def test_an_edge_between_neighbouring_grid_points_is_collapsed(step):
+    mesh, ball = needled_ball(step)
+    assert len(mesh.faces) == len(ball.faces) + 2
+    out = collapse_short(mesh)
+    # the needles went, and the rest is the ball as it was: closed, clean, one body
+    assert len(out.faces) == len(ball.faces) and len(out.vertices) == len(ball.vertices)
+    np.testing.assert_array_equal(out.vertices, ball.vertices)
+    assert {tuple(sorted(t)) for t in out.faces.tolist()} == {
+        tuple(sorted(t)) for t in ball.faces.tolist()}
+    assert checks.measure(out).ok
+
+
+def test_edges_two_grid_steps_long_are_kept():
+    mesh, _ = needled_ball((2, 0, 0))
+    assert collapse_short(mesh) is mesh
+    ball = needled_ball((1, 0, 0))[1]
+    assert collapse_short(ball) is ball
 
 
 def test_a_fin_is_removed():
