@@ -214,7 +214,8 @@ def topology(mesh: Mesh) -> Topology:
         flipped = int(np.count_nonzero(directed[1:] == directed[:-1]))
         del directed
     del order, head
-    used = np.bincount(tail, minlength=nv) > 0
+    used = np.zeros(nv, dtype=bool)  # a scatter: bincount converts int32 (n = 7: 0.08 s)
+    used[tail] = True
     pinched, genus, bodies = 0, -1, None
     if twin is not None and flipped == 0:
         # faces across an edge are one body; faces at one vertex are joined through
