@@ -26,7 +26,10 @@ def render(mesh: Mesh, face_rgb: np.ndarray, size: tuple[int, int] = (800, 600),
 def png(img: Image.Image) -> bytes:
     """PNG bytes of ``img``."""
     buf = io.BytesIO()
-    img.save(buf, format="PNG", optimize=True)
+    # zlib's default level: ``optimize`` (level 9) took 2.3 times as long for 1 % less
+    # (the flower's 800 x 600 preview: 48 -> 21 ms, 161 -> 162 KB), and the preview's
+    # PNG is the last of a small build's work
+    img.save(buf, format="PNG", compress_level=6)
     return buf.getvalue()
 
 
