@@ -557,14 +557,15 @@ def collapse_short(mesh: Mesh) -> Mesh:
     caller verifies the result, as ever.
     """
     v, f = mesh.vertices, mesh.faces
-    short = np.ones(f.shape, dtype=bool)  # edge k of a face runs from corner k to k + 1
+    g = f[:, [1, 2, 0]]  # edge k of a face runs from corner k to k + 1
+    short = np.ones(f.shape, dtype=bool)
     for axis in range(3):
         x = v[:, axis]
         # grid values differ by whole steps, exactly
-        short &= np.abs(np.take(x, f[:, [1, 2, 0]]) - np.take(x, f)) < 1.5 * GRID
+        short &= np.abs(np.take(x, g) - np.take(x, f)) < 1.5 * GRID
     if not short.any():
         return mesh
-    return _merged(mesh, f[short], f[:, [1, 2, 0]][short], np.zeros(0, dtype=np.int64))[0]
+    return _merged(mesh, f[short], g[short], np.zeros(0, dtype=np.int64))[0]
 
 
 def _merged(mesh: Mesh, a: np.ndarray, b: np.ndarray, faces: np.ndarray
