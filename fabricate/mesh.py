@@ -553,8 +553,9 @@ def collapse_short(mesh: Mesh) -> Mesh:
     their triangles are needles less than a step high, which survive collapse_slivers
     (it takes edges shorter than one step) and fold against the faces they lean on
     (ABOP 1.24a n = 6: 8 needles, 40 crossing faces; 2.8: 5; 1.25: 19 -> 3).
-    Collapsing them all moves the surface by less than two grid steps (30 nm); the
-    caller verifies the result, as ever.
+    Each vertex moves onto a neighbouring grid point, at most 1.7 steps (26 nm) away
+    where such edges do not chain (1.24a n = 6: 426 merges, each of two vertices);
+    the caller verifies the result, as ever.
     """
     v, f = mesh.vertices, mesh.faces
     g = f[:, [1, 2, 0]]  # edge k of a face runs from corner k to k + 1
