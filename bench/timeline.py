@@ -61,8 +61,11 @@ def size_of(args: tuple) -> str:
 
 def timed(name: str) -> None:
     """Time ``name`` (module.function) wherever fabricate's modules hold it."""
-    module, function = name.rsplit(".", 1)
-    original = getattr(importlib.import_module(f"fabricate.{module}"), function)
+    module, _, function = name.rpartition(".")
+    try:
+        original = getattr(importlib.import_module(f"fabricate.{module}"), function)
+    except (ImportError, AttributeError, ValueError):
+        sys.exit(f"--wrap {name}: fabricate has no such module.function")
 
     @functools.wraps(original)
     def wrapper(*args, **kwargs):
