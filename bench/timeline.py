@@ -6,11 +6,11 @@ Not part of the test suite. Run:
 
 Builds SPEC in this process (``pipeline.build``, the files written to a temporary
 folder) with the functions named below timed at every call: the thread it ran on,
-its start and end (seconds since the process started) and that thread's CPU time in
+its start and end (seconds since the script started) and that thread's CPU time in
 it (a step that waits for other threads, or for manifold3d's and TBB's own ones,
-shows less CPU than wall time). Then the whole process's busy cores in every 0.1 s
-(from /proc/self/stat): below 2 on this project's 2-core machine, a core had
-nothing to do. The import of fabricate is timed first.
+shows less CPU than wall time). Then the whole process's busy cores in every 0.1 s,
+read from /proc by a sampler process: below 2 on this project's 2-core machine, a
+core had nothing to do. The import of fabricate is timed first.
 """
 
 from __future__ import annotations
