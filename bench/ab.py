@@ -9,7 +9,7 @@ temporary folder and byte-compiled, or a folder that holds a fabricate/ package 
 working tree). Every round builds SPEC once at each revision, each a fresh
 ``fabricate build`` process with that revision first on PYTHONPATH, the order turned
 round every other round, so the host's drift falls on all of them alike. Prints each
-run's wall time and peak memory (VmHWM, as bench/peak.py reads it), then each
+run's wall time and peak memory (VmHWM, read by bench/peak.py), then each
 revision's mean, median and range. On this project's machine the same build's time
 drifts by a third within an hour: a difference of a few per cent needs six rounds or
 more, and shows in the pairs before it shows in the means.
@@ -28,11 +28,10 @@ import subprocess
 import sys
 import tarfile
 import tempfile
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from peak import WRAPPER  # noqa: E402
+from peak import run as peak_run  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -59,17 +58,12 @@ def build(path: Path, spec: Path, args: argparse.Namespace, out: Path
           ) -> tuple[float, float | None, str]:
     """(wall seconds, peak MB or None, the error's last line or "") of one build."""
     shutil.rmtree(out, ignore_errors=True)
-    cmd = [sys.executable, "-c", WRAPPER, "-m", "fabricate.cli", "build", str(spec),
-           "-p", args.printer, "-o", str(out)]
+    cmd = ["-m", "fabricate.cli", "build", str(spec), "-p", args.printer, "-o", str(out)]
     if args.iterations is not None:
         cmd += ["-n", str(args.iterations)]
-    env = dict(os.environ, PYTHONPATH=str(path))
-    t0 = time.perf_counter()
-    r = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=out.parent)
-    wall = time.perf_counter() - t0
-    m = re.search(r"PEAK_KB (\d+)", r.stdout)
+    r, wall, peak = peak_run(cmd, env=dict(os.environ, PYTHONPATH=str(path)), cwd=out.parent)
     failed = r.stderr.strip().splitlines()[-1] if r.returncode and r.stderr.strip() else ""
-    return wall, int(m.group(1)) / 1024.0 if m else None, failed
+    return wall, peak, failed
 
 
 def main() -> None:

@@ -43,14 +43,16 @@ real_exit(code if isinstance(code, int) else 1)  # every method without the tear
 """
 
 
-def run(args: list[str], timeout: float | None = None):
-    """Run ``python -m MODULE ...`` (args start with "-m") or ``python SCRIPT ...``.
+def run(args: list[str], timeout: float | None = None, env: dict[str, str] | None = None,
+        cwd: Path | None = None):
+    """Run ``python -m MODULE ...`` (args start with "-m") or ``python SCRIPT ...``, in
+    ``env`` (default: this process's) and ``cwd``.
 
     Returns (CompletedProcess or None on timeout, wall seconds, peak MB or None).
     """
     _bytecode()
     t0 = time.perf_counter()
-    r = run_group([sys.executable, "-c", WRAPPER, *args], timeout)
+    r = run_group([sys.executable, "-c", WRAPPER, *args], timeout, env, cwd)
     if r is None:
         return None, time.perf_counter() - t0, None
     wall = time.perf_counter() - t0
@@ -68,7 +70,8 @@ def _bytecode() -> None:
         compileall.compile_dir(str(Path(found.origin).parent), quiet=1)
 
 
-def run_group(cmd: list[str], timeout: float | None):
+def run_group(cmd: list[str], timeout: float | None, env: dict[str, str] | None = None,
+              cwd: Path | None = None):
     """subprocess.run in a new process group, the whole group killed on timeout.
 
     subprocess.run's timeout kills only the direct child: a program it started
@@ -79,7 +82,7 @@ def run_group(cmd: list[str], timeout: float | None):
     import signal
 
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         start_new_session=True)
+                         start_new_session=True, env=env, cwd=cwd)
     try:
         out, err = p.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:

@@ -27,7 +27,6 @@ import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import threading  # noqa: E402
-from dataclasses import replace  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from fabricate import pipeline, profiles, spec as specs  # noqa: E402
@@ -116,7 +115,7 @@ def main() -> None:
         timed(name)
     spec = specs.load(args.spec)
     if args.iterations is not None:
-        spec = replace(spec, lsystem=replace(spec.lsystem, iterations=args.iterations))
+        spec = spec.with_iterations(args.iterations)
     epoch = time.time() - (time.perf_counter() - T0)  # the wall clock at T0
     sampler = subprocess.Popen([sys.executable, "-c", SAMPLER, str(os.getpid())],
                                stdout=subprocess.PIPE, text=True)
