@@ -74,6 +74,10 @@ def test_an_edge_between_neighbouring_grid_points_is_collapsed(step):
     assert {tuple(sorted(t)) for t in out.faces.tolist()} == {
         tuple(sorted(t)) for t in ball.faces.tolist()}
     assert checks.measure(out).ok
+    # and so trimesh reads it: closed, consistently wound, the ball's volume
+    tm = trimesh.Trimesh(out.vertices, out.faces, process=False)
+    assert tm.is_watertight and tm.is_winding_consistent
+    assert tm.volume == pytest.approx(trimesh.Trimesh(ball.vertices, ball.faces).volume)
 
 
 def test_edges_two_grid_steps_long_are_kept():
