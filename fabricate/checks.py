@@ -372,8 +372,9 @@ def meeting_boxes(mesh: Mesh, faces: np.ndarray) -> np.ndarray:
     lo, hi = mine.min(axis=1), mine.max(axis=1)
     # one box test per cluster of nearby faces, over the faces its x range meets only
     # (the boxes of every face, 150 MB at 2M faces, cost more than the test itself)
-    _, label = connected_components(cKDTree((lo + hi) / 2.0).sparse_distance_matrix(
-        cKDTree((lo + hi) / 2.0), 1.0, output_type="coo_matrix"), directed=False)
+    centres = cKDTree((lo + hi) / 2.0)
+    _, label = connected_components(centres.sparse_distance_matrix(
+        centres, 1.0, output_type="coo_matrix"), directed=False)
     hit = np.zeros(len(f), dtype=bool)
     for c in range(label.max() + 1):
         c_lo, c_hi = lo[label == c].min(axis=0), hi[label == c].max(axis=0)
