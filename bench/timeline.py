@@ -37,11 +37,12 @@ IMPORTED = time.perf_counter() - T0
 STEPS = [
     "turtle.interpret", "reduce.reduce", "instances.find", "solids.capsules", "union.section",
     "union.shared", "union.around", "union.core", "pipeline._section_trim",
-    "mesh.collapse_slivers", "mesh.from_pieces", "mesh.from_manifold", "mesh.collapse_short",
-    "finish.islands", "finish.apply_base", "pipeline._mend", "checks.measure",
-    "checks.topology", "symmetry.covered", "checks._crossing_among", "checks.enclosed_volume",
-    "mesh.collapse_near", "colors.triangle_keys", "pipeline._threemf", "preview.picture",
-    "preview.thumbnail", "preview.png", "analysis.underside", "export.stl_bytes",
+    "mesh.collapse_slivers", "mesh.from_pieces", "mesh.from_manifold", "mesh.flat_bed",
+    "mesh.collapse_short", "finish.islands", "finish.apply_base", "pipeline._mend",
+    "checks.measure", "checks.topology", "symmetry.covered", "checks._crossing_among",
+    "checks.enclosed_volume", "mesh.collapse_near", "colors.triangle_keys", "pipeline._threemf",
+    "preview.picture", "preview.thumbnail", "preview.png", "analysis.underside",
+    "export.stl_bytes",
 ]
 
 calls: list[tuple[str, str, float, float, float, str]] = []

@@ -569,6 +569,62 @@ def collapse_short(mesh: Mesh) -> Mesh:
     return _merged(mesh, f[short], g[short], np.zeros(0, dtype=np.int64))[0]
 
 
+def flat_bed(mesh: Mesh) -> Mesh:
+    """``mesh`` with the faces on its lowest plane made again, as one triangulation
+    of their outline (manifold3d's ``triangulate``), where all of them are faces of
+    no capsule (source -1, the faces of a cut).
+
+    A base cut in parts before their union (union.shared) leaves on the bed the cut
+    faces of every part, split where the parts meet: ABOP 1.24c 42,524 triangles
+    where one cut of the whole leaves 7,310, and on 1.24a n = 5 edges of four faces
+    once rounded. The outline keeps its vertices and edges, so the mesh stays closed
+    around it; without one (a vertex on two of its loops) the mesh is given back as
+    it is, and the caller's checks decide, as ever.
+    """
+    v, f = mesh.vertices, mesh.faces
+    if not len(f):
+        return mesh
+    on = v[:, 2] == v[:, 2].min()
+    bed = np.flatnonzero(on[f[:, 0]] & on[f[:, 1]] & on[f[:, 2]])
+    if not len(bed) or np.any(mesh.source[bed] != -1):
+        return mesh
+    nv = len(v)
+    fb = f[bed]
+    tail = fb.reshape(-1)
+    head = fb[:, [1, 2, 0]].reshape(-1)
+    # the outline: the bed's edges no other bed face runs the other way
+    out = ~np.isin(tail * nv + head, head * nv + tail)
+    tail, head = tail[out], head[out]
+    if len(np.unique(tail)) != len(tail):
+        return mesh  # a vertex where the outline touches itself
+    after = dict(zip(tail.tolist(), head.tolist()))
+    loops: list[list[int]] = []
+    for start in tail.tolist():
+        if start not in after:
+            continue
+        loop = [start]
+        w = after.pop(start)
+        while w != start:
+            if w not in after:
+                return mesh  # the outline does not close
+            loop.append(w)
+            w = after.pop(w)
+        # the bed faces down: seen from above its outline runs clockwise round the
+        # outside and counter-clockwise round holes, the other way from triangulate's
+        loops.append(loop[::-1])
+    corner = np.concatenate([np.asarray(loop, dtype=np.int64) for loop in loops])
+    made = np.asarray(m3d.triangulate([v[loop, :2] for loop in loops]), dtype=np.int64)
+    if not len(made):
+        return mesh
+    new = corner[made][:, ::-1]  # facing down again
+    keep = np.ones(len(f), dtype=bool)
+    keep[bed] = False
+    faces = np.vstack([f[keep], new])
+    used, faces = compact(faces, nv)
+    return Mesh(v[used], faces, np.concatenate([mesh.source[keep], np.full(len(new), -1)]),
+                np.concatenate([mesh.section[keep], np.zeros(len(new), dtype=np.int64)]))
+
+
 def _merged(mesh: Mesh, a: np.ndarray, b: np.ndarray, faces: np.ndarray
             ) -> tuple[Mesh, np.ndarray]:
     """``mesh`` with vertex ``a[i]`` merged with ``b[i]`` ((k,) int64 each), each cluster

@@ -23,7 +23,7 @@ from . import (__version__, analysis, checks, colors, export, finish, heap, inst
                lsystem, materials, preview, reduce, report, solids, symmetry, turtle, union)
 from .errors import FabricateError, GeometryError, SpecError
 from .mesh import (GRID, Mesh, Sources, built_behind, collapse_near, collapse_short,
-                   collapse_slivers, from_manifold, from_pieces)
+                   collapse_slivers, flat_bed, from_manifold, from_pieces)
 from .profiles import Profile, Tolerances
 from .segments import Polygons, Segments, radial_copies, radial_polygons
 from .spec import MAX_ITERATIONS, Spec
@@ -673,17 +673,26 @@ class _Once:
 def _section(parts: list, plate_parts: list, shared: instances.Shared | None, copies: int,
              plan: _Plan) -> tuple[Any, float | None]:
     """The union of one section (of ``parts`` and ``plate_parts``, or of the shared
-    sub-structures), cut flat where its base will be and its slivers collapsed;
-    and the height of the cut (:func:`_section_trim`), or None."""
+    sub-structures) and the height it was cut flat at (:func:`_section_trim`), or
+    None. With symmetry it is cut where its base will be and its slivers collapsed;
+    without, only where sub-structures are shared (the whole is cut in _finish
+    otherwise, and its slivers collapsed as it is meshed)."""
+    cut = None
     if shared is None:
         exact = union.section(parts + plate_parts)
+    elif copies == 1:
+        # the whole, cut in its parts (union.shared). Not with symmetry: the
+        # flower's section so cut left 6 defects to mend (n = 5: 3.35 -> 4.23 s, 5
+        # rounds), and the runs of the cut faces, turned with the copies, would
+        # name other sections than their own
+        return union.shared(shared, dict(zip(shared.build.tolist(), parts)), plate_parts,
+                            lambda box: _section_trim(box, plan))
     else:
-        exact = union.shared(shared, dict(zip(shared.build.tolist(), parts)), plate_parts)
-    cut = None
+        exact = union.shared(shared, dict(zip(shared.build.tolist(), parts)), plate_parts)[0]
     if copies > 1:
         # a flat base is cut here, before the checks: the section checked is the
         # one placed, and one sliver collapse serves the union and the cut
-        cut = _section_trim(exact, copies, plan)
+        cut = _section_trim(np.asarray(exact.bounding_box(), dtype=np.float64), plan)
         if cut is not None:
             exact = exact.trim_by_plane((0.0, 0.0, 1.0), cut)
         # once, on the section: its rotated copies gained no slivers in the
@@ -712,8 +721,10 @@ def _whole(section: Callable[[], Any], copies: int, plan: _Plan, tol: Tolerances
                           trimmed=cut)
     # the needles rounding leaves go before the checks: measured, they were most of
     # what the builds without symmetry mended (see mesh.collapse_short)
-    mesh = collapse_short(from_manifold(solid, sources, copies, finish.motion(info["ops"]),
-                                        collapse=copies == 1))
+    mesh = from_manifold(solid, sources, copies, finish.motion(info["ops"]), collapse=copies == 1)
+    if copies == 1 and cut is not None:  # the base was cut in parts (union.shared)
+        mesh = flat_bed(mesh)
+    mesh = collapse_short(mesh)
     if not keep_solid:
         solid = info["exact_solid"] = None
     heap.release()
@@ -803,19 +814,21 @@ def _mend(mesh: Mesh, tol: Tolerances,
     return mesh, v, mended
 
 
-def _section_trim(one, copies: int, plan: _Plan) -> float | None:
-    """The height to cut each section flat at before rotating it into place, or None.
+def _section_trim(box: np.ndarray, plan: _Plan) -> float | None:
+    """The height to cut a section with bounding box ``box`` ((6,) float64, lowest
+    corner first) flat at before it is placed, or None.
 
     A flat base is a cut parallel to the bed, and the copies turn about the bed's
     normal: cutting each section is cutting the whole ((A ∪ B) ∩ H = (A ∩ H) ∪
-    (B ∩ H)) at a sixth of the cost for six copies, and leaves less to union. Only
-    where the base is known to be flat without the whole: no orientation search, and
-    ``auto`` only for a section lying flat by :func:`finish.choose_base`'s rule (the
-    whole has the same height and is at least as wide).
+    (B ∩ H)) at a sixth of the cost for six copies, and leaves less to union; so are
+    the placed copies of shared sub-structures in a plant lying flat (union.shared).
+    Only where the base is known to be flat without the whole: no orientation
+    search, and ``auto`` only for a section lying flat by :func:`finish.choose_base`'s
+    rule (the whole has the same height and is at least as wide).
     """
-    if copies < 2 or plan.orient or plan.base not in ("flat", "auto"):
+    if plan.orient or plan.base not in ("flat", "auto"):
         return None
-    box = np.asarray(one.bounding_box(), dtype=np.float64)
+    box = np.asarray(box, dtype=np.float64)
     size = box[3:] - box[:3]
     if plan.base == "auto" and not size[2] <= 0.25 * max(size[0], size[1]):
         return None

@@ -13,7 +13,7 @@ capsules they stand for when meshed (mesh.Sources).
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 
 import manifold3d as m3d
 import numpy as np
@@ -48,22 +48,87 @@ def _check(parts) -> None:
 
 
 def shared(plan: Shared, parts: Mapping[int, m3d.Manifold],
-           extra: Sequence[m3d.Manifold] = ()) -> m3d.Manifold:
+           extra: Sequence[m3d.Manifold] = (),
+           cut_at: Callable[[np.ndarray], float | None] | None = None
+           ) -> tuple[m3d.Manifold, float | None]:
     """One section from ``plan`` (:func:`instances.find`): each shared solid unioned
     once, then placed as rigid copies; ``parts`` maps kept capsules to their solids
-    (every one in ``plan.build``), ``extra`` joins the section's own union."""
+    (every one in ``plan.build``), ``extra`` joins the section's own union.
+
+    ``cut_at`` is given the section's bounding box ((6,) float64, lowest corner
+    first) and answers a height to cut it flat at, or None. Where every copy placed
+    in the section's own union keeps z as it is (a plant lying flat, turned about
+    z), each part of that union is cut before it, a shared solid once for all its
+    copies: the cut of a union is the union of the cuts, and the cut of a copy the
+    copy of the cut. That spares cutting the whole, and the union is of smaller
+    parts (ABOP 1.24a n = 6: 1.7 s of union and cut -> 0.9 s). The cut faces of the
+    parts are left split where the parts meet (mesh.flat_bed makes them one).
+    Otherwise the union is cut. Returns the section and the height it was cut at,
+    or None.
+    """
     _check(parts.items())
     done: list[m3d.Manifold] = []
 
-    def solid(item: Item) -> m3d.Manifold:
+    def solid(item: Item, made: list[m3d.Manifold] = done) -> m3d.Manifold:
         if item.group < 0:
             return parts[item.index]
-        g = done[item.group]
+        g = made[item.group]
         return g if item.transform is None else g.transform(item.transform)
 
     for items in plan.groups:
         done.append(_batch([solid(it) for it in items]))
-    return _batch([solid(it) for it in plan.root] + list(extra))
+    box = None if cut_at is None else _root_box(plan, parts, done, extra)
+    cut = None if box is None else cut_at(box)
+    if cut is None:
+        return _batch([solid(it) for it in plan.root] + list(extra)), None
+    if not all(it.transform is None or _keeps_z(it.transform) for it in plan.root):
+        whole = _batch([solid(it) for it in plan.root] + list(extra))
+        return whole.trim_by_plane((0.0, 0.0, 1.0), cut), cut
+
+    def below(p: m3d.Manifold) -> m3d.Manifold:
+        # parts wholly above the plane are left as they are
+        return p.trim_by_plane((0.0, 0.0, 1.0), cut) if p.bounding_box()[2] < cut else p
+
+    cut_groups = [below(g) for g in done]
+    return _batch([below(parts[it.index]) if it.group < 0 else solid(it, cut_groups)
+                   for it in plan.root] + [below(p) for p in extra]), cut
+
+
+def _root_box(plan: Shared, parts: Mapping[int, m3d.Manifold], done: list[m3d.Manifold],
+              extra: Sequence[m3d.Manifold]) -> np.ndarray | None:
+    """(6,) float64 lowest then highest corner of the bounding box of the union of
+    ``plan.root`` and ``extra`` (None where it is empty): that of their boxes, as
+    each part's extremes lie on the union. A placed copy's box is read off the shared
+    solid's vertices moved, in numpy: manifold3d would make the moved copy for it,
+    and the cut places others."""
+    boxes = [p.bounding_box() for p in extra]
+    points: dict[int, np.ndarray] = {}
+    for it in plan.root:
+        if it.group < 0:
+            boxes.append(parts[it.index].bounding_box())
+        elif it.transform is None:
+            boxes.append(done[it.group].bounding_box())
+        else:
+            if it.group not in points:
+                points[it.group] = np.asarray(done[it.group].to_mesh64().vert_properties,
+                                              dtype=np.float64)[:, :3]
+            if not len(points[it.group]):
+                continue  # a sub-structure whose every capsule another holds
+            t = np.asarray(it.transform, dtype=np.float64)
+            moved = points[it.group] @ t[:, :3].T + t[:, 3]
+            boxes.append(np.concatenate([moved.min(axis=0), moved.max(axis=0)]))
+    b = np.asarray(boxes, dtype=np.float64).reshape(-1, 6)
+    b = b[np.all(b[:, :3] <= b[:, 3:], axis=1)]  # empty solids' boxes are inverted
+    if not len(b):
+        return None
+    return np.concatenate([b[:, :3].min(axis=0), b[:, 3:].max(axis=0)])
+
+
+def _keeps_z(transform: np.ndarray) -> bool:
+    """Whether (3, 4) ``transform`` (columns: the images of x, y, z and the translation)
+    maps every point to one at the same height, exactly."""
+    t = np.asarray(transform, dtype=np.float64)
+    return bool(np.all(t[2] == (0.0, 0.0, 1.0, 0.0)) and np.all(t[:2, 2] == 0.0))
 
 
 def _batch(parts: list[m3d.Manifold]) -> m3d.Manifold:

@@ -14,6 +14,7 @@ from scipy.spatial import cKDTree
 from fabricate import instances, pipeline, profiles, reduce, solids, spec, turtle, union
 from fabricate.mesh import Sources, built_behind, from_manifold
 from fabricate.profiles import Tolerances
+from fabricate.segments import rotation_z
 
 from conftest import paper_flower, write_spec
 
@@ -124,11 +125,67 @@ def test_shared_union_is_the_flat_union_within_the_tolerance():
     roll = np.random.default_rng(3).uniform(0, 2 * np.pi, len(r.segments))
     caps = solids.capsules(r.segments, TOL.chord_error, roll, r.sides)
     flat = union.section(caps)
-    mine = union.shared(shared, {int(i): caps[i] for i in shared.build})
+    mine = union.shared(shared, {int(i): caps[i] for i in shared.build})[0]
     assert mine.status() == m3d.Error.NoError and len(mine.decompose()) == 1
     # both lie between the round capsules shrunk by the tolerance and the round ones
     assert abs(mine.volume() - flat.volume()) <= TOL.chord_error * flat.surface_area()
     assert abs(mine.volume() - flat.volume()) / flat.volume() < 0.01
+
+
+def test_a_flat_plant_is_cut_in_its_parts_to_the_solid_cut_whole():
+    # Lying flat, every copy in the section's own union keeps z: its parts are cut
+    # before that union (a shared solid once for its copies), the same solid as the
+    # union cut whole.
+    r, shared = _section(paper_flower(4, 75, 0.4))
+    assert all(it.transform is None or union._keeps_z(it.transform) for it in shared.root)
+    assert any(it.transform is not None for it in shared.root)
+    caps = solids.capsules(r.segments.select(shared.build), TOL.chord_error,
+                           np.zeros(len(shared.build)), r.sides[shared.build])
+    parts = dict(zip(shared.build.tolist(), caps))
+    whole, no_cut = union.shared(shared, parts)
+    box = np.asarray(whole.bounding_box())
+    asked = []
+
+    def cut_at(b):
+        asked.append(b)
+        return float(b[2]) + 0.2
+
+    cut_parts, height = union.shared(shared, parts, cut_at=cut_at)
+    np.testing.assert_allclose(asked[0], box, rtol=0, atol=1e-9)  # the union's box, unmade
+    assert no_cut is None and height == pytest.approx(box[2] + 0.2, abs=1e-9)
+    cut_whole = whole.trim_by_plane((0.0, 0.0, 1.0), height)
+    assert len(cut_parts.decompose()) == 1
+    assert cut_parts.volume() == pytest.approx(cut_whole.volume(), rel=1e-9)
+    np.testing.assert_allclose(cut_parts.bounding_box(), cut_whole.bounding_box(), atol=1e-9)
+    # no cut asked for: the union as it was
+    assert union.shared(shared, parts, cut_at=lambda b: None)[1] is None
+
+
+def test_a_copy_that_changes_heights_is_not_cut_before_the_union():
+    turn = rotation_z(30.0)
+    keeps = np.column_stack([turn, [4.0, -2.0, 0.0]])
+    assert union._keeps_z(keeps)
+    assert not union._keeps_z(np.column_stack([turn, [0.0, 0.0, 1e-12]]))  # lifted
+    tilted = keeps.copy()
+    tilted[2, 0] = 1e-15
+    assert not union._keeps_z(tilted)
+    # where one does not, the union is cut whole: the same solid (a copy tilted by
+    # 20° cut in its own frame would be cut aslant)
+    r, shared = _section(paper_flower(3, 75, 0.4))
+    assert any(it.transform is not None for it in shared.root)
+    caps = solids.capsules(r.segments.select(shared.build), TOL.chord_error,
+                           np.zeros(len(shared.build)), r.sides[shared.build])
+    parts = dict(zip(shared.build.tolist(), caps))
+    a = np.radians(20.0)
+    tilt = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(a), -np.sin(a)], [0.0, np.sin(a), np.cos(a)]])
+    moved = replace(shared, root=tuple(
+        it if it.transform is None else
+        replace(it, transform=np.column_stack([tilt @ it.transform[:, :3], it.transform[:, 3]]))
+        for it in shared.root))
+    solid, height = union.shared(moved, parts, cut_at=lambda b: float(b[2]) + 0.2)
+    whole = union.shared(moved, parts)[0]
+    assert solid.volume() == pytest.approx(
+        whole.trim_by_plane((0.0, 0.0, 1.0), height).volume(), rel=1e-12)
 
 
 def _build(tmp_path, text, name):
@@ -188,7 +245,7 @@ def test_every_triangle_names_the_capsule_it_lies_on():
     caps = solids.capsules(r.segments.select(shared.build), TOL.chord_error,
                            np.zeros(len(shared.build)), r.sides[shared.build])
     ids = {p.original_id(): int(i) for i, p in zip(shared.build, caps)}
-    placed = union.shared(shared, dict(zip(shared.build.tolist(), caps)))
+    placed = union.shared(shared, dict(zip(shared.build.tolist(), caps)))[0]
     mesh = from_manifold(placed, Sources(ids, r.segments))
     canon = built_behind(placed, Sources(ids, r.segments))
     assert np.all(mesh.source >= 0)

@@ -7,7 +7,8 @@ import trimesh
 
 from fabricate import checks
 from fabricate import mesh as mesh_module
-from fabricate.mesh import GRID, _runs, box, collapse_near, collapse_short, cross, weld
+from fabricate.mesh import (GRID, _runs, box, collapse_near, collapse_short, cross, flat_bed,
+                            from_manifold, weld)
 
 from conftest import mesh_from
 
@@ -104,6 +105,67 @@ def test_a_fin_is_removed():
     assert after.ok and len(mended.faces) == 12 and len(mended.vertices) == 8
     assert after == checks.measure(mended)
     assert abs(after.volume_mm3 - 64.0) < 1e-9
+
+
+def _frame(cut_parts: bool):
+    """A square frame of four round bars lying flat, their ends overlapping in balls,
+    cut flat 0.3 mm above its lowest point: each part cut before their union
+    (``cut_parts``, as union.shared cuts a plant lying flat), or the union cut."""
+    bar = m3d.Manifold.cylinder(10.0, 1.0, 1.0, 24)
+    along_x = bar.rotate((0.0, 90.0, 0.0)).translate((0.0, 0.0, 1.0))
+    along_y = bar.rotate((-90.0, 0.0, 0.0)).translate((0.0, 0.0, 1.0))
+    parts = [along_x, along_x.translate((0.0, 10.0, 0.0)),
+             along_y, along_y.translate((10.0, 0.0, 0.0))]
+    parts += [m3d.Manifold.sphere(1.3, 24).translate((x, y, 1.0)) for x in (0.0, 10.0)
+              for y in (0.0, 10.0)]
+    cut = 0.3
+    if cut_parts:
+        solid = m3d.Manifold.batch_boolean([p.trim_by_plane((0.0, 0.0, 1.0), cut)
+                                            for p in parts], m3d.OpType.Add)
+    else:
+        solid = m3d.Manifold.batch_boolean(parts, m3d.OpType.Add).trim_by_plane(
+            (0.0, 0.0, 1.0), cut)
+    return from_manifold(solid)
+
+
+def _on_bed(mesh) -> np.ndarray:
+    z = mesh.vertices[:, 2]
+    return np.flatnonzero(np.all(z[mesh.faces] == z.min(), axis=1))
+
+
+def test_a_bed_cut_in_parts_is_made_one_triangulation_of_its_outline():
+    parts, whole = _frame(True), _frame(False)
+    assert len(_on_bed(parts)) > len(_on_bed(whole))  # split where the parts' cuts meet
+    bed = flat_bed(parts)
+    assert len(_on_bed(bed)) == len(_on_bed(whole))  # outline, hole and all, as one cut
+    # no vertex inside the bed: every one lies on a face that is not on it
+    inside = np.setdiff1d(bed.faces[_on_bed(bed)], np.delete(bed.faces, _on_bed(bed), axis=0))
+    assert len(inside) == 0
+    read = trimesh.Trimesh(bed.vertices, bed.faces, process=False)
+    assert read.is_watertight and read.is_winding_consistent and read.body_count == 1
+    # the bed keeps its plane: the volume of the mesh handed in, and the whole's cut to
+    # the rounding of both to the grid
+    assert read.volume == pytest.approx(trimesh.Trimesh(parts.vertices, parts.faces).volume,
+                                        rel=1e-12)
+    assert read.volume == pytest.approx(trimesh.Trimesh(whole.vertices, whole.faces).volume,
+                                        rel=1e-6)
+    assert np.all(read.face_normals[_on_bed(bed), 2] < -0.999)  # facing the bed
+    assert checks.measure(bed).ok and checks.measure(bed).genus == 1
+    assert np.all(bed.source == -1) and np.all(bed.section == 0)
+
+
+def test_a_bed_is_left_as_it_is_where_it_names_a_capsule_or_touches_itself():
+    parts = _frame(True)
+    source = parts.source.copy()
+    source[_on_bed(parts)[0]] = 0
+    named = mesh_module.Mesh(parts.vertices, parts.faces, source)
+    assert flat_bed(named) is named
+    # two boxes meeting at one vertical edge: their outline passes one corner twice
+    a, b = trimesh.creation.box((1.0, 1.0, 1.0)), trimesh.creation.box((1.0, 1.0, 1.0))
+    b.apply_translation((1.0, 1.0, 0.0))
+    pinched = weld(np.vstack([a.vertices, b.vertices]).astype(np.float32),
+                   np.vstack([a.faces, b.faces + len(a.vertices)]))
+    assert flat_bed(pinched) is pinched
 
 
 def test_weld_merges_equal_positions_only():

@@ -163,18 +163,39 @@ def test_a_core_too_small_is_caught_and_the_whole_unioned(monkeypatch):
     assert built.report["volume_mm3"] == pytest.approx(right.report["volume_mm3"], rel=1e-7)
 
 
+def test_a_flat_plant_cut_in_its_parts_is_the_plant_cut_whole(tmp_path, monkeypatch):
+    # Lying flat with shared sub-structures, the base is cut in the parts of the
+    # union (union.shared) and the bed made one again (mesh.flat_bed): the same
+    # solid, on the same bed, as the union cut whole.
+    s = spec.loads('name = "p"\n' + paper_flower(4, 60.0, 0.4))
+    parts = pipeline.build(s, MK4, tmp_path / "parts")
+    monkeypatch.setattr(union, "_keeps_z", lambda t: False)  # the union is cut whole
+    whole = pipeline.build(s, MK4, tmp_path / "whole")
+    assert parts.report["shared"]["copies"] > 0 and parts.report["base"] == "flat"
+    assert parts.report["volume_mm3"] == pytest.approx(whole.report["volume_mm3"], rel=1e-6)
+    for m, n in zip(parts.mesh.bounds(), whole.mesh.bounds()):
+        np.testing.assert_allclose(m, n, atol=2 * GRID)
+    beds = []
+    for built in (parts, whole):
+        stl = trimesh.load(tmp_path / ("parts" if built is parts else "whole") / "p.stl")
+        assert stl.is_watertight and stl.is_winding_consistent and stl.body_count == 1
+        on = np.all(stl.vertices[stl.faces][:, :, 2] == stl.bounds[0, 2], axis=1)
+        beds.append((int(on.sum()), float(stl.area_faces[on].sum())))
+    assert beds[0][1] == pytest.approx(beds[1][1], rel=1e-6)
+    assert beds[0][0] <= beds[1][0]  # not split where the parts met
+
+
 def test_sections_are_cut_only_where_the_base_is_known_flat():
     import manifold3d as m3d
-    flat = m3d.Manifold.cube((10.0, 10.0, 1.0))
-    tall = m3d.Manifold.cube((10.0, 10.0, 8.0))
+    flat = np.asarray(m3d.Manifold.cube((10.0, 10.0, 1.0)).bounding_box())
+    tall = np.asarray(m3d.Manifold.cube((10.0, 10.0, 8.0)).bounding_box())
     plan = pipeline._Plan(islands="error", base="auto", orient=False, max_overhang=45.0,
                           near_bed=0.4, cut=0.2, plinth_height=2.0, overlap=0.45)
-    assert pipeline._section_trim(flat, 6, plan) == pytest.approx(0.2)
-    assert pipeline._section_trim(tall, 6, plan) is None  # auto might choose a plinth
-    assert pipeline._section_trim(flat, 1, plan) is None  # nothing to save
+    assert pipeline._section_trim(flat, plan) == pytest.approx(0.2)
+    assert pipeline._section_trim(tall, plan) is None  # auto might choose a plinth
     for other in ({"orient": True}, {"base": "plinth"}, {"base": "none"}):
-        assert pipeline._section_trim(flat, 6, replace(plan, **other)) is None
-    assert pipeline._section_trim(tall, 6, replace(plan, base="flat")) == pytest.approx(0.2)
+        assert pipeline._section_trim(flat, replace(plan, **other)) is None
+    assert pipeline._section_trim(tall, replace(plan, base="flat")) == pytest.approx(0.2)
 
 
 def test_products_made_ahead_are_those_of_the_mesh_built(tmp_path, monkeypatch):
