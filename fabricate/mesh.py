@@ -578,14 +578,16 @@ def flat_bed(mesh: Mesh) -> Mesh:
     faces of every part, split where the parts meet: ABOP 1.24c 42,524 triangles
     where one cut of the whole leaves 7,310, and on 1.24a n = 5 edges of four faces
     once rounded. The outline keeps its vertices and edges, so the mesh stays closed
-    around it; without one (a vertex on two of its loops) the mesh is given back as
-    it is, and the caller's checks decide, as ever.
+    around it. Without one clean outline (a vertex on two of its loops, or a face off
+    the bed touching a vertex inside it), or where the triangulation does not cover
+    it whole, the mesh is given back as it is, and the caller's checks decide.
     """
     v, f = mesh.vertices, mesh.faces
     if not len(f):
         return mesh
     on = v[:, 2] == v[:, 2].min()
-    bed = np.flatnonzero(on[f[:, 0]] & on[f[:, 1]] & on[f[:, 2]])
+    is_bed = on[f[:, 0]] & on[f[:, 1]] & on[f[:, 2]]
+    bed = np.flatnonzero(is_bed)
     if not len(bed) or np.any(mesh.source[bed] != -1):
         return mesh
     nv = len(v)
@@ -594,9 +596,14 @@ def flat_bed(mesh: Mesh) -> Mesh:
     head = fb[:, [1, 2, 0]].reshape(-1)
     # the outline: the bed's edges no other bed face runs the other way
     out = ~np.isin(tail * nv + head, head * nv + tail)
+    inside = np.setdiff1d(tail, tail[out])
     tail, head = tail[out], head[out]
     if len(np.unique(tail)) != len(tail):
         return mesh  # a vertex where the outline touches itself
+    above = np.zeros(nv, dtype=bool)
+    above[f[~is_bed]] = True
+    if above[inside].any():
+        return mesh  # the surface comes down onto the bed inside it: a pinch
     after = dict(zip(tail.tolist(), head.tolist()))
     loops: list[list[int]] = []
     for start in tail.tolist():
@@ -613,8 +620,12 @@ def flat_bed(mesh: Mesh) -> Mesh:
         # outside and counter-clockwise round holes, the other way from triangulate's
         loops.append(loop[::-1])
     corner = np.concatenate([np.asarray(loop, dtype=np.int64) for loop in loops])
-    made = np.asarray(m3d.triangulate([v[loop, :2] for loop in loops]), dtype=np.int64)
-    if not len(made):
+    polygons = [v[loop, :2] for loop in loops]
+    made = np.asarray(m3d.triangulate(polygons), dtype=np.int64).reshape(-1, 3)
+    # a triangulation of outlines round r regions with h holes and no vertex inside
+    # has (outline vertices) + 2 h - 2 r triangles: anything else left a gap
+    ccw = np.array([_signed_area(p) > 0.0 for p in polygons])
+    if len(made) != len(corner) + 2 * int(np.sum(~ccw)) - 2 * int(np.sum(ccw)):
         return mesh
     new = corner[made][:, ::-1]  # facing down again
     keep = np.ones(len(f), dtype=bool)
@@ -623,6 +634,12 @@ def flat_bed(mesh: Mesh) -> Mesh:
     used, faces = compact(faces, nv)
     return Mesh(v[used], faces, np.concatenate([mesh.source[keep], np.full(len(new), -1)]),
                 np.concatenate([mesh.section[keep], np.zeros(len(new), dtype=np.int64)]))
+
+
+def _signed_area(p: np.ndarray) -> float:
+    """Area of the polygon of (k, 2) points ``p``, positive where they run counter-clockwise."""
+    x, y = p[:, 0], p[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
 
 
 def _merged(mesh: Mesh, a: np.ndarray, b: np.ndarray, faces: np.ndarray

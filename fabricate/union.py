@@ -89,7 +89,8 @@ def shared(plan: Shared, parts: Mapping[int, m3d.Manifold],
         # parts wholly above the plane are left as they are
         return p.trim_by_plane((0.0, 0.0, 1.0), cut) if p.bounding_box()[2] < cut else p
 
-    cut_groups = [below(g) for g in done]
+    at_root = {it.group for it in plan.root if it.group >= 0}
+    cut_groups = [below(g) if k in at_root else g for k, g in enumerate(done)]
     return _batch([below(parts[it.index]) if it.group < 0 else solid(it, cut_groups)
                    for it in plan.root] + [below(p) for p in extra]), cut
 

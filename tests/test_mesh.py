@@ -166,6 +166,14 @@ def test_a_bed_is_left_as_it_is_where_it_names_a_capsule_or_touches_itself():
     pinched = weld(np.vstack([a.vertices, b.vertices]).astype(np.float32),
                    np.vstack([a.faces, b.faces + len(a.vertices)]))
     assert flat_bed(pinched) is pinched
+    # a square bed split about its centre, where the tip of a cone from above comes down
+    corners = [(0, 0, 0), (2, 0, 0), (2, 2, 0), (0, 2, 0), (0, 0, 1), (2, 0, 1), (2, 2, 1),
+               (0, 2, 1), (1, 1, 0), (0.5, 0.5, 0.5), (1.5, 0.5, 0.5), (1.0, 1.5, 0.5)]
+    faces = [(0, 8, 1), (1, 8, 2), (2, 8, 3), (3, 8, 0), (4, 5, 6), (4, 6, 7), (0, 1, 5),
+             (0, 5, 4), (1, 2, 6), (1, 6, 5), (2, 3, 7), (2, 7, 6), (3, 0, 4), (3, 4, 7),
+             (8, 9, 10), (8, 10, 11), (8, 11, 9), (9, 11, 10)]
+    touched = mesh_from(corners, faces)
+    assert flat_bed(touched) is touched
 
 
 def test_weld_merges_equal_positions_only():
