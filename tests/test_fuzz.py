@@ -12,7 +12,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from fabricate import lsystem, pipeline, profiles, spec
+from fabricate import lsystem, pipeline, profiles, spec, union
 from fabricate.errors import FabricateError
 
 MK4 = profiles.load("prusa-mk4")
@@ -88,3 +88,56 @@ def test_random_text_is_a_spec_or_a_spec_error(text):
         spec.loads(text)
     except FabricateError:
         pass
+
+
+@st.composite
+def flat_plant(draw):
+    """A bracketed plant drawn in the xy-plane (turns about z only), lying flat."""
+    def body(depth):
+        out = ""
+        for _ in range(draw(st.integers(1, 4))):
+            if depth < 1 and draw(st.booleans()):
+                out += "[" + draw(st.sampled_from("+-")) + body(depth + 1) + "]"
+            else:
+                out += draw(st.sampled_from("FFF+-"))
+        return out
+    rule = "F -> " + body(0)
+    n = draw(st.integers(2, 4))
+    angle = draw(st.sampled_from([20.0, 22.5, 25.7, 30.0, 45.0, 60.0]))
+    return (f'[lsystem]\naxiom = "F"\niterations = {n}\nangle = {angle}\nrules = ["{rule}"]\n'
+            "[turtle]\nstep = 1.0\nradius = 1.0\nheading = [0, 1, 0]\nup = [0, 0, 1]\n"
+            "[print]\nsize = 60\n")
+
+
+def check_flat(text: str) -> None:
+    """The plant cut in the parts of its union is the plant cut whole."""
+    s = spec.loads(text)
+    try:
+        parts = pipeline.build(s, MK4, None, preview_png=False)
+    except FabricateError:
+        return
+    keeps_z = union._keeps_z
+    union._keeps_z = lambda t: False  # the union is then cut whole
+    try:
+        whole = pipeline.build(s, MK4, None, preview_png=False)
+    finally:
+        union._keeps_z = keeps_z
+    a, b = parts.report, whole.report
+    assert a["watertight"] and a["bodies"] == 1 and a["self_intersecting_faces"] == 0
+    assert a["base"] == b["base"]
+    if a["union_attempts"] == b["union_attempts"] == 1:  # a re-roll turns capsules
+        assert a["volume_mm3"] == pytest.approx(b["volume_mm3"], rel=1e-6)
+
+
+@settings(max_examples=6, **SETTINGS)
+@given(text=flat_plant())
+def test_flat_plants_cut_in_parts_are_the_plants_cut_whole(text):
+    check_flat(text)
+
+
+@pytest.mark.fuzz
+@settings(max_examples=int(os.environ.get("FABRICATE_FUZZ_EXAMPLES", "3000")) // 30,
+          **{**SETTINGS, "derandomize": False})
+@given(text=flat_plant())
+def test_flat_plants_long_run(text):
+    check_flat(text)
