@@ -721,7 +721,8 @@ def _whole(section: Callable[[], Any], copies: int, plan: _Plan, tol: Tolerances
                           trimmed=cut)
     # the needles rounding leaves go before the checks: measured, they were most of
     # what the builds without symmetry mended (see mesh.collapse_short)
-    mesh = from_manifold(solid, sources, copies, finish.motion(info["ops"]), collapse=copies == 1)
+    mesh = from_manifold(solid, sources, copies, finish.motion(info["ops"]),
+                         collapse=copies == 1)
     if copies == 1 and cut is not None:  # the base was cut in parts (union.shared)
         mesh = flat_bed(mesh)
     mesh = collapse_short(mesh)

@@ -63,8 +63,8 @@ def shared(plan: Shared, parts: Mapping[int, m3d.Manifold],
     copy of the cut. That spares cutting the whole, and the union is of smaller
     parts (ABOP 1.24a n = 6: 1.7 s of union and cut -> 0.9 s). The cut faces of the
     parts are left split where the parts meet (mesh.flat_bed makes them one).
-    Otherwise the union is cut. Returns the section and the height it was cut at,
-    or None.
+    Returns the section and the height it was cut at, or None where it was not cut
+    (the caller then cuts the whole where its base is flat).
     """
     _check(parts.items())
     done: list[m3d.Manifold] = []
@@ -77,13 +77,12 @@ def shared(plan: Shared, parts: Mapping[int, m3d.Manifold],
 
     for items in plan.groups:
         done.append(_batch([solid(it) for it in items]))
-    box = None if cut_at is None else _root_box(plan, parts, done, extra)
+    flat = cut_at is not None and all(it.transform is None or _keeps_z(it.transform)
+                                      for it in plan.root)
+    box = _root_box(plan, parts, done, extra) if flat else None
     cut = None if box is None else cut_at(box)
     if cut is None:
         return _batch([solid(it) for it in plan.root] + list(extra)), None
-    if not all(it.transform is None or _keeps_z(it.transform) for it in plan.root):
-        whole = _batch([solid(it) for it in plan.root] + list(extra))
-        return whole.trim_by_plane((0.0, 0.0, 1.0), cut), cut
 
     def below(p: m3d.Manifold) -> m3d.Manifold:
         # parts wholly above the plane are left as they are

@@ -169,7 +169,7 @@ def test_a_copy_that_changes_heights_is_not_cut_before_the_union():
     tilted = keeps.copy()
     tilted[2, 0] = 1e-15
     assert not union._keeps_z(tilted)
-    # where one does not, the union is cut whole: the same solid (a copy tilted by
+    # where one does not, nothing is cut: the caller cuts the union (a copy tilted by
     # 20° cut in its own frame would be cut aslant)
     r, shared = _section(paper_flower(3, 75, 0.4))
     assert any(it.transform is not None for it in shared.root)
@@ -184,8 +184,7 @@ def test_a_copy_that_changes_heights_is_not_cut_before_the_union():
         for it in shared.root))
     solid, height = union.shared(moved, parts, cut_at=lambda b: float(b[2]) + 0.2)
     whole = union.shared(moved, parts)[0]
-    assert solid.volume() == pytest.approx(
-        whole.trim_by_plane((0.0, 0.0, 1.0), height).volume(), rel=1e-12)
+    assert height is None and solid.volume() == pytest.approx(whole.volume(), rel=1e-12)
 
 
 def _build(tmp_path, text, name):
