@@ -318,6 +318,12 @@ def turned_points(v: np.ndarray, turn: np.ndarray) -> np.ndarray:
     return out
 
 
+def _open(tail: np.ndarray, head: np.ndarray, nv: int) -> np.ndarray:
+    """(k,) bool: the directed edges ``tail`` -> ``head`` ((k,) int64 vertex indices below
+    ``nv``) that no other of them runs the other way."""
+    return ~np.isin(tail * nv + head, head * nv + tail)
+
+
 # A vertex this close (mm) to an open edge of the seam lies on it (each end of the
 # edge and the vertex are within half a grid step of where they were).
 T_JUNCTION_REACH = 4 * GRID
@@ -341,7 +347,7 @@ def _split_t_junctions(faces: np.ndarray, verts: np.ndarray, seam: np.ndarray,
     near = faces[rows]
     tail, head = near.reshape(-1), near[:, [1, 2, 0]].reshape(-1)
     cand = np.flatnonzero(on_seam[tail] & on_seam[head])
-    open_ = cand[~np.isin(tail[cand] * nv + head[cand], head[cand] * nv + tail[cand])]
+    open_ = cand[_open(tail[cand], head[cand], nv)]
     if not len(open_):
         return (faces, *per_face)
     loose = np.unique(np.concatenate([tail[open_], head[open_]]))
@@ -594,8 +600,7 @@ def flat_bed(mesh: Mesh) -> Mesh:
     fb = f[bed]
     tail = fb.reshape(-1)
     head = fb[:, [1, 2, 0]].reshape(-1)
-    # the outline: the bed's edges no other bed face runs the other way
-    out = ~np.isin(tail * nv + head, head * nv + tail)
+    out = _open(tail, head, nv)  # the outline
     inside = np.setdiff1d(tail, tail[out])
     tail, head = tail[out], head[out]
     if len(np.unique(tail)) != len(tail):

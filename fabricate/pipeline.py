@@ -692,7 +692,7 @@ def _section(parts: list, plate_parts: list, shared: instances.Shared | None, co
     if copies > 1:
         # a flat base is cut here, before the checks: the section checked is the
         # one placed, and one sliver collapse serves the union and the cut
-        cut = _section_trim(np.asarray(exact.bounding_box(), dtype=np.float64), plan)
+        cut = _section_trim(exact.bounding_box(), plan)
         if cut is not None:
             exact = exact.trim_by_plane((0.0, 0.0, 1.0), cut)
         # once, on the section: its rotated copies gained no slivers in the

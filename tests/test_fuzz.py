@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 
 import pytest
+import trimesh
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
@@ -125,8 +126,12 @@ def check_flat(text: str) -> None:
     a, b = parts.report, whole.report
     assert a["watertight"] and a["bodies"] == 1 and a["self_intersecting_faces"] == 0
     assert a["base"] == b["base"]
+    # as another reader sees them
+    read = [trimesh.Trimesh(x.mesh.vertices, x.mesh.faces, process=False) for x in (parts, whole)]
+    assert read[0].is_watertight and read[0].is_winding_consistent and read[0].body_count == 1
     if a["union_attempts"] == b["union_attempts"] == 1:  # a re-roll turns capsules
         assert a["volume_mm3"] == pytest.approx(b["volume_mm3"], rel=1e-6)
+        assert read[0].volume == pytest.approx(read[1].volume, rel=1e-6)
 
 
 @settings(max_examples=6, **SETTINGS)
