@@ -1,17 +1,22 @@
-"""Freed memory handed back to the system between the steps of a build.
+"""How glibc's allocator keeps and shares the memory a build frees.
 
-glibc's allocator keeps in its heap what numpy and manifold3d free, for reuse, and
-hands back only the top of it: after a step that made and freed large arrays the
-process stays as large as at that step's peak, and the next step's arrays are
-added on top of what the heap kept (flower n = 5: the whole build's peak 470-500
-MB, of which over 100 MB were kept free pages). ``malloc_trim`` returns the free
-pages wherever they lie in the heap. Where the C library has no ``malloc_trim``
-(not glibc) this does nothing.
+glibc hands large blocks (above 128 KB, a threshold it raises as such blocks are
+freed) straight back to the system, and gives back the top of its heap once more
+than 128 KB of it is free: the large arrays a step frees are gone, and the next
+step's arrays fault their pages in anew. ``keep_freed`` keeps them for reuse.
+Flower n = 5 took 121-134k page faults and 0.47-0.58 s of system time when each
+stage also handed every free page back (``malloc_trim``, this module's former
+``release``), 87-93k with glibc's own thresholds alone, 56-62k (0.32-0.44 s)
+with freed memory kept: 0.14-0.16 s less wall time, for 10-30 MB more at its
+peak (bench/ab.py, 5 rounds; n = 7, 3 rounds: 8.94 against 9.21 s, 800-813
+against 652-706 MB; ABOP 1.24a n = 6: 4.38 against 4.62 s, the same peak).
 
 glibc also gives each thread that allocates an arena of its own, up to eight per
 core, and what one thread frees stays in its arena for it: the threads of a build
 (checks, products, the pieces of a placed whole) each kept their own free memory
 (flower n = 5: peaks of 315-356 MB, 290-311 MB with two arenas).
+
+Where the C library is not glibc, both do nothing.
 """
 
 from __future__ import annotations
@@ -21,15 +26,20 @@ import ctypes.util
 import functools
 
 
-def release() -> None:
-    """Return the heap's free pages to the system (a few milliseconds)."""
-    trim = _malloc_trim()
-    if trim is not None:
-        trim(0)
+# glibc's mallopt parameters (malloc.h)
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD, _M_ARENA_MAX = -1, -3, -8
+# the largest mmap threshold glibc takes on 64-bit systems (HEAP_MAX_SIZE / 2)
+MMAP_THRESHOLD = 32 << 20
 
 
-# glibc's mallopt parameter for the number of arenas (malloc.h)
-_M_ARENA_MAX = -8
+def keep_freed() -> None:
+    """Keep what the build frees for its next arrays (see the module's docstring):
+    blocks up to MMAP_THRESHOLD come from the heap, and the heap's free top is kept.
+    Not glibc: nothing."""
+    mallopt = _glibc("mallopt", ctypes.c_int, ctypes.c_int)
+    if mallopt is not None:
+        mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD)
+        mallopt(_M_TRIM_THRESHOLD, 1 << 30)
 
 
 def share_arenas(arenas: int = 2) -> None:
@@ -39,10 +49,6 @@ def share_arenas(arenas: int = 2) -> None:
     mallopt = _glibc("mallopt", ctypes.c_int, ctypes.c_int)
     if mallopt is not None:
         mallopt(_M_ARENA_MAX, arenas)
-
-
-def _malloc_trim():
-    return _glibc("malloc_trim", ctypes.c_size_t)
 
 
 @functools.lru_cache(maxsize=None)

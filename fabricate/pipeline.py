@@ -73,7 +73,6 @@ class _Stages:
             self.progress(name, "start", 0.0)
         t0 = time.perf_counter()
         yield
-        heap.release()  # what the stage freed, before the next one allocates
         dt = time.perf_counter() - t0
         self.seconds[name] = self.seconds.get(name, 0.0) + dt
         if self.progress:
@@ -145,6 +144,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
     (also the 3MF's thumbnail).
     """
     heap.share_arenas()  # before the build's threads allocate
+    heap.keep_freed()
     tol = Tolerances.from_profile(profile)
     stage = _Stages(progress)
     out_dir = _prepare_out_dir(out_dir) if out_dir is not None else None
@@ -628,7 +628,6 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
         # fallback or a re-roll makes it again.
         section = _Once(exact, lambda: _section(parts, plate_parts, shared, copies, plan)[0])
         del exact
-        heap.release()  # what the section's union freed, before the whole allocates
         solid, info, mesh, v = _whole(section, copies, plan, tol, sources, cut, keep_solid,
                                       rho, on_whole)
         if v.ok:
@@ -728,7 +727,6 @@ def _whole(section: Callable[[], Any], copies: int, plan: _Plan, tol: Tolerances
     mesh = collapse_short(mesh)
     if not keep_solid:
         solid = info["exact_solid"] = None
-    heap.release()
     mesh, v, info["mended_faces"] = _mend(mesh, tol, ahead)
     return solid, info, mesh, v
 
@@ -753,7 +751,6 @@ def _placed(one, copies: int, radius: float, cut: float | None, tol: Tolerances,
 
     mesh, piece = from_pieces(core, outer, union.turns(copies), cut_id, sources, place)
     del core, outer  # manifold3d holds about 450 bytes a triangle while they live
-    heap.release()
     centre = np.asarray(moves[-1][1][:2])
     clear = union.cut_radius(radius, copies) + union.MEET_MARGIN
     held = [piece]
