@@ -305,6 +305,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         return Built(mesh, rep, tuple(outputs), png)
     finally:
         products.close()
+        heap.release()  # what the build kept for reuse (see heap.keep_freed)
 
 
 # Faces from which a mesh's preview is drawn beside its 3MF also while it is checked
