@@ -20,6 +20,7 @@ the cost follow the printable detail rather than the string length.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -216,17 +217,23 @@ def overlap_counts(seg: Segments, kept: list[np.ndarray], sample: int = OVERLAP_
     groups = [(np.flatnonzero(cls == c), float(r[owner][cls == c].max())) for c in np.unique(cls)]
     trees = [cKDTree(points[g]) for g, _ in groups]
     mine = np.isin(owner, chosen)
-    keys = []
-    for g, reach in groups:
-        g = g[mine[g]]
-        if not len(g):
-            continue
-        tree = cKDTree(points[g])
-        for (h, other), target in zip(groups, trees):
-            near = tree.sparse_distance_matrix(target, reach + other, output_type="ndarray")
-            a, b = owner[g[near["i"]]], owner[h[near["j"]]]
-            close = (a != b) & (near["v"] < r[a] + r[b])
-            keys.append(a[close] * len(seg) + b[close])
+    # the sample's points in two halves where there are many to meet, queried on two
+    # threads (see _containers)
+    halves = 2 if len(points) >= PARALLEL_POINTS else 1
+    queries = [(part, reach, h, other, target)
+               for g, reach in groups if np.any(mine[g])
+               for part in np.array_split(g[mine[g]], halves)
+               for (h, other), target in zip(groups, trees)]
+
+    def close_pairs(query: tuple) -> np.ndarray:
+        g, reach, h, other, target = query
+        near = cKDTree(points[g]).sparse_distance_matrix(target, reach + other,
+                                                         output_type="ndarray")
+        a, b = owner[g[near["i"]]], owner[h[near["j"]]]
+        close = (a != b) & (near["v"] < r[a] + r[b])
+        return _distinct(a[close] * len(seg) + b[close])
+
+    keys = _map(close_pairs, queries)
     key = _distinct(np.concatenate(keys)) if keys else np.zeros(0, np.int64)
     a, b = key // len(seg), key % len(seg)
     scale = len(cand) / len(chosen) / 2.0
@@ -272,21 +279,22 @@ def _containers(seg: Segments, rank: np.ndarray,
     # spacing of one of j's points: one query per radius class of the end points.
     ends = np.concatenate([seg.start, seg.end])
     end_r = np.concatenate([r, r])
-    keys = []
+    # a chunk of end points at a time, each chunk's pairs made distinct before the
+    # next: all at once they were 800 MB (flower n = 7 at 0.2 mm), most of them the
+    # same pair met at several points of j's axis
+    chunks = []
     classes = _classes(end_r)
     for radius in np.unique(classes):
         sel = np.flatnonzero(classes == radius)
         reach = max(float(r.max()) - float(radius) + slack, 0.0) + spacing / 2.0
-        # a chunk of end points at a time, each chunk's pairs made distinct before the
-        # next: all at once they were 800 MB (flower n = 7 at 0.2 mm), most of them the
-        # same pair met at several points of j's axis
-        for lo in range(0, len(sel), QUERY_CHUNK):
-            part = sel[lo:lo + QUERY_CHUNK]
-            near = cKDTree(ends[part]).sparse_distance_matrix(points, reach,
-                                                             output_type="ndarray")
-            keys.append(_distinct((part[near["i"]] % n) * n + owner[near["j"]]))
-            del near
-    pair = _distinct(np.concatenate(keys))
+        chunks += [(sel[lo:lo + QUERY_CHUNK], reach) for lo in range(0, len(sel), QUERY_CHUNK)]
+
+    def pairs(chunk: tuple[np.ndarray, float]) -> np.ndarray:
+        part, reach = chunk
+        near = cKDTree(ends[part]).sparse_distance_matrix(points, reach, output_type="ndarray")
+        return _distinct((part[near["i"]] % n) * n + owner[near["j"]])
+
+    pair = _distinct(np.concatenate(_map(pairs, chunks)))
     i, j = pair // n, pair % n
     del pair
     ok = (i != j) & (rank[j] < rank[i])
@@ -308,8 +316,20 @@ def _containers(seg: Segments, rank: np.ndarray,
 
 # End points per candidate query of _containers, and candidate pairs per chunk of its
 # distance test.
-QUERY_CHUNK = 1 << 16
+QUERY_CHUNK = 1 << 14
 PAIR_CHUNK = 1 << 18
+# Axis points from which overlap_counts queries its sample in two halves.
+PARALLEL_POINTS = 1 << 15
+
+
+def _map(work, items: list) -> list:
+    """[work(item) for item in items], two at a time where there are several: scipy's
+    KD-tree queries and numpy's sorts let go of the GIL, and the reduction ran on one
+    core while the other waited (flower n = 7: 0.51-0.53 -> 0.38-0.42 s)."""
+    if len(items) < 2:
+        return [work(item) for item in items]
+    with ThreadPoolExecutor(2) as pool:
+        return list(pool.map(work, items))
 
 
 def _distinct(keys: np.ndarray) -> np.ndarray:

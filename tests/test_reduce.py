@@ -200,6 +200,21 @@ def test_overlap_count_is_close_to_the_exact_count():
     assert np.all(np.abs(sampled - exact) <= 0.1 * exact)
 
 
+def test_overlap_counts_queried_in_halves_on_two_threads_are_the_same(monkeypatch):
+    # mixed radii: every pair of radius classes is queried, each half on a thread
+    rng = np.random.default_rng(4)
+    n = 2000
+    a = rng.uniform(0.0, 15.0, (n, 3))
+    seg = Segments(a, a + rng.normal(0.0, 0.5, (n, 3)), rng.choice([0.3, 0.5, 1.2], n),
+                   np.zeros(n, np.int64), np.zeros(n, np.int64))
+    kept = [np.ones(n, dtype=bool), rng.random(n) < 0.5]
+    whole = reduce.overlap_counts(seg, kept, sample=500)
+    monkeypatch.setattr(reduce, "PARALLEL_POINTS", 0)
+    halves = reduce.overlap_counts(seg, kept, sample=500)
+    assert whole[0] > 1000
+    assert list(halves) == list(whole)
+
+
 def test_the_split_with_fewer_overlapping_capsules_wins_when_they_cost_more(tmp_path, monkeypatch):
     # The paper's flower at n = 7 and 0.1 mm: eight-sided facets (the fewest triangles)
     # keep the n = 6 twigs, 7,813 capsules per section with 216k overlapping pairs;
