@@ -340,10 +340,12 @@ def _split_t_junctions(faces: np.ndarray, verts: np.ndarray, seam: np.ndarray,
     moves nothing.
     """
     nv = len(verts)
-    on_seam = np.zeros(nv, dtype=bool)
-    on_seam[seam] = True
-    # only faces with two seam vertices can have an edge on the seam
-    rows = np.flatnonzero(np.count_nonzero(on_seam[faces], axis=1) >= 2)
+    on_seam = np.zeros(nv, dtype=np.uint8)
+    on_seam[seam] = 1
+    # only faces with two seam vertices can have an edge on the seam (a corner at a
+    # time: count_nonzero of the (f, 3) lookup took four times as long)
+    rows = np.flatnonzero(on_seam[faces[:, 0]] + on_seam[faces[:, 1]] + on_seam[faces[:, 2]]
+                          >= 2)
     near = faces[rows]
     tail, head = near.reshape(-1), near[:, [1, 2, 0]].reshape(-1)
     cand = np.flatnonzero(on_seam[tail] & on_seam[head])
@@ -367,11 +369,12 @@ def _split_t_junctions(faces: np.ndarray, verts: np.ndarray, seam: np.ndarray,
         return (faces, *per_face)
     old = np.fromiter(split, dtype=np.int64)
     new = [np.asarray(split[i], dtype=np.int64).reshape(-1, 3) for i in old.tolist()]
-    owner = np.repeat(old, [len(n) for n in new])
-    keep = np.ones(len(faces), dtype=bool)
-    keep[old] = False
-    return (np.vstack([faces[keep]] + new),
-            *(np.concatenate([a[keep], a[owner]]) for a in per_face))
+    # each split face's first part in its place, the others after every face: the
+    # arrays are copied once, not masked and joined (flower n = 7: 2.26M faces)
+    out = np.concatenate([faces] + [n[1:] for n in new])
+    out[old] = [n[0] for n in new]
+    owner = np.repeat(old, [len(n) - 1 for n in new])
+    return (out, *(np.concatenate([a, a[owner]]) for a in per_face))
 
 
 def _snap(v: np.ndarray) -> np.ndarray:
