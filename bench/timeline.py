@@ -11,6 +11,10 @@ it (a step that waits for other threads, or for manifold3d's and TBB's own ones,
 shows less CPU than wall time). Then the whole process's busy cores in every 0.1 s,
 read from /proc by a sampler process: below 2 on this project's 2-core machine, a
 core had nothing to do. The import of fabricate is timed first.
+
+It times the fabricate that Python imports, named on the first line of the output:
+to time another tree (a folder holding fabricate/, as bench/ab.py takes), put it
+first on the path, ``PYTHONPATH=FOLDER python3 bench/timeline.py SPEC``.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ import tempfile  # noqa: E402
 import threading  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+import fabricate  # noqa: E402
 from fabricate import pipeline, profiles, spec as specs  # noqa: E402
 
 IMPORTED = time.perf_counter() - T0
@@ -126,6 +131,7 @@ def main() -> None:
         end = time.perf_counter() - T0
     sampler.terminate()
     lines = sampler.communicate()[0]
+    print(f"fabricate from {Path(fabricate.__file__).parent.parent}")
     print(f"import {IMPORTED:.3f} s; build {start:.3f} -> {end:.3f} s "
           f"({built.report['triangles']:,} triangles)")
     print(f"{'thread':14s} {'start':>7s} {'end':>7s} {'wall':>6s} {'cpu':>6s}  step")
