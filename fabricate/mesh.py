@@ -318,6 +318,12 @@ def turned_points(v: np.ndarray, turn: np.ndarray) -> np.ndarray:
     return out
 
 
+def _edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(3 f,) int64 tail and head of the directed edges of ``faces`` (f, 3), edge
+    3 i + k running from corner k of face i to corner k + 1."""
+    return faces.reshape(-1), faces[:, [1, 2, 0]].reshape(-1)
+
+
 def _open(tail: np.ndarray, head: np.ndarray, nv: int) -> np.ndarray:
     """(k,) bool: the directed edges ``tail`` -> ``head`` ((k,) int64 vertex indices below
     ``nv``) that no other of them runs the other way."""
@@ -347,7 +353,7 @@ def _split_t_junctions(faces: np.ndarray, verts: np.ndarray, seam: np.ndarray,
     rows = np.flatnonzero(on_seam[faces[:, 0]] + on_seam[faces[:, 1]] + on_seam[faces[:, 2]]
                           >= 2)
     near = faces[rows]
-    tail, head = near.reshape(-1), near[:, [1, 2, 0]].reshape(-1)
+    tail, head = _edges(near)
     cand = np.flatnonzero(on_seam[tail] & on_seam[head])
     open_ = cand[_open(tail[cand], head[cand], nv)]
     if not len(open_):
@@ -600,9 +606,7 @@ def flat_bed(mesh: Mesh) -> Mesh:
     if not len(bed) or np.any(mesh.source[bed] != -1):
         return mesh
     nv = len(v)
-    fb = f[bed]
-    tail = fb.reshape(-1)
-    head = fb[:, [1, 2, 0]].reshape(-1)
+    tail, head = _edges(f[bed])
     out = _open(tail, head, nv)  # the outline
     inside = np.setdiff1d(tail, tail[out])
     tail, head = tail[out], head[out]

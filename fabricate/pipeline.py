@@ -680,15 +680,13 @@ def _section(parts: list, plate_parts: list, shared: instances.Shared | None, co
     cut = None
     if shared is None:
         exact = union.section(parts + plate_parts)
-    elif copies == 1:
-        # the whole, cut in its parts (union.shared). Not with symmetry: the
-        # flower's section so cut left 6 defects to mend (n = 5: 3.35 -> 4.23 s, 5
-        # rounds), and the runs of the cut faces, turned with the copies, would
-        # name other sections than their own
-        return union.shared(shared, dict(zip(shared.build.tolist(), parts)), plate_parts,
-                            lambda box: _section_trim(box, plan))
     else:
-        exact = union.shared(shared, dict(zip(shared.build.tolist(), parts)), plate_parts)[0]
+        # without symmetry the whole, cut in its parts (union.shared). Not with it:
+        # the flower's section so cut left 6 defects to mend (n = 5: 3.35 -> 4.23 s,
+        # 5 rounds), and the runs of the cut faces, turned with the copies, would
+        # name other sections than their own
+        exact, cut = union.shared(shared, dict(zip(shared.build.tolist(), parts)), plate_parts,
+                                  (lambda box: _section_trim(box, plan)) if copies == 1 else None)
     if copies > 1:
         # a flat base is cut here, before the checks: the section checked is the
         # one placed, and one sliver collapse serves the union and the cut

@@ -220,18 +220,19 @@ def overlap_counts(seg: Segments, kept: list[np.ndarray], sample: int = OVERLAP_
     # the sample's points in two halves where there are many to meet, queried on two
     # threads (see _containers)
     halves = 2 if len(points) >= PARALLEL_POINTS else 1
-    queries = [(part, reach, h, other, target)
-               for g, reach in groups if np.any(mine[g])
-               for part in np.array_split(g[mine[g]], halves)
-               for (h, other), target in zip(groups, trees)]
+    queries = [(part, reach) for g, reach in groups
+               for part in np.array_split(g[mine[g]], halves) if len(part)]
 
-    def close_pairs(query: tuple) -> np.ndarray:
-        g, reach, h, other, target = query
-        near = cKDTree(points[g]).sparse_distance_matrix(target, reach + other,
-                                                         output_type="ndarray")
-        a, b = owner[g[near["i"]]], owner[h[near["j"]]]
-        close = (a != b) & (near["v"] < r[a] + r[b])
-        return _distinct(a[close] * len(seg) + b[close])
+    def close_pairs(query: tuple[np.ndarray, float]) -> np.ndarray:
+        g, reach = query
+        tree = cKDTree(points[g])
+        found = []
+        for (h, other), target in zip(groups, trees):
+            near = tree.sparse_distance_matrix(target, reach + other, output_type="ndarray")
+            a, b = owner[g[near["i"]]], owner[h[near["j"]]]
+            close = (a != b) & (near["v"] < r[a] + r[b])
+            found.append(a[close] * len(seg) + b[close])
+        return _distinct(np.concatenate(found))
 
     keys = _map(close_pairs, queries)
     key = _distinct(np.concatenate(keys)) if keys else np.zeros(0, np.int64)

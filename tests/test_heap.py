@@ -12,6 +12,15 @@ GLIBC = sys.platform.startswith("linux") and heap._glibc("mallopt", ctypes.c_int
                                                          ctypes.c_int) is not None
 
 
+def in_fresh_process(setting: str | None, body: str) -> subprocess.CompletedProcess:
+    """Run ``body`` in a fresh Python (its heap its own), numpy imported and
+    ``heap.<setting>()`` called first where given."""
+    code = ("import numpy as np\nfrom fabricate import heap\n"
+            + (f"heap.{setting}()\n" if setting else "") + body)
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True)
+
+
 def rss_mb() -> float:
     with open("/proc/self/statm") as fh:
         return int(fh.read().split()[1]) * 4096 / 2 ** 20
@@ -36,18 +45,13 @@ def test_freed_arrays_are_reused_without_faulting_their_pages_in_again(kept):
     # back to the system (it was mapped on its own) and faults the second's pages in
     # anew (4096, or 512 where the kernel maps 2 MB pages), unless the freed memory
     # is kept; counted in a fresh process, whose heap is its own
-    code = (
+    run = in_fresh_process("keep_freed" if kept else None, (
         "import resource\n"
-        "import numpy as np\n"
-        "from fabricate import heap\n"
-        f"if {kept}:\n"
-        "    heap.keep_freed()\n"
         "a = np.ones(2 << 20)\n"
         "del a\n"
         "before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt\n"
         "b = np.ones(2 << 20)\n"
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)\n")
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)\n"))
     faults = int(run.stdout)
     assert faults < 50 if kept else faults > 400
 
@@ -58,12 +62,8 @@ def test_threads_share_two_arenas(shared):
     # eight threads allocating at once (each holds its blocks until all have theirs,
     # so none hands its arena on by exiting): glibc gives them arenas of their own
     # unless limited; malloc_stats (glibc's own count, on stderr) names each arena
-    code = (
+    run = in_fresh_process("share_arenas" if shared else None, (
         "import ctypes, ctypes.util, threading\n"
-        "import numpy as np\n"
-        "from fabricate import heap\n"
-        f"if {shared}:\n"
-        "    heap.share_arenas()\n"
         "all_in = threading.Barrier(8)\n"
         "def work():\n"
         "    blocks = [np.ones(4096) for _ in range(200)]\n"
@@ -71,7 +71,6 @@ def test_threads_share_two_arenas(shared):
         "ts = [threading.Thread(target=work) for _ in range(8)]\n"
         "[t.start() for t in ts]\n"
         "[t.join() for t in ts]\n"
-        "ctypes.CDLL(ctypes.util.find_library('c')).malloc_stats()\n")
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+        "ctypes.CDLL(ctypes.util.find_library('c')).malloc_stats()\n"))
     arenas = run.stderr.count("Arena ")
     assert arenas <= 2 if shared else arenas > 2

@@ -184,7 +184,10 @@ def segment_distances(p0, p1, q0, q1):
     return np.linalg.norm(w + s[:, None] * u - t[:, None] * v, axis=1)
 
 
-def test_overlap_count_is_close_to_the_exact_count():
+@pytest.mark.parametrize("halves", [False, True])
+def test_overlap_count_is_close_to_the_exact_count(halves, monkeypatch):
+    if halves:  # the sample queried in two halves, on two threads
+        monkeypatch.setattr(reduce, "PARALLEL_POINTS", 0)
     rng = np.random.default_rng(1)
     n = 3000
     a = rng.uniform(0.0, 20.0, (n, 3))
