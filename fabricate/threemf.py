@@ -1,9 +1,9 @@
 """3MF packages (core spec, base materials) written with numpy and deflated by ISA-L.
 
 The model's XML is formatted a chunk of rows at a time: each row (a vertex, a
-triangle) is laid out as a fixed-width table of characters with a mask of the ones
-kept, so a million numbers cost a few array operations instead of a million
-format calls. lib3mf wrote the same package on one thread in 3.9-4.5 s for the
+triangle) is laid out as a fixed-width table of four-byte words, the characters a
+row does not use left NUL and filtered out at the end, so a million numbers cost a
+few array operations instead of a million format calls. lib3mf wrote the same package on one thread in 3.9-4.5 s for the
 flower n = 7 (2.26M triangles), 1.6 s of it zlib at level 1; this takes 1.7-1.8 s,
 0.35 s of it ISA-L's deflate. lib3mf still reads every package back in the tests,
 in strict mode.
@@ -162,92 +162,110 @@ def _object(ident: int, name: str, part: Part, colours: int) -> Iterator[bytes]:
 
 def _vertex_rows(v: np.ndarray) -> bytes:
     """``<vertex .../>`` rows of (k, 3) float64 positions holding float32 values."""
-    return _rows([b"<vertex", *_attributes(decimals(v.ravel()), ("x", "y", "z")), b"/>\n"],
-                 len(v))
+    cols: list = []
+    for i, name in enumerate("xyz"):
+        # the sign shares the attribute's opening word: ``<vertex x="`` and ``" y="``
+        # leave room for it
+        *head, last = _words(f'<vertex {name}="' if i == 0 else f'" {name}="')
+        cols += [*head, np.where(v[:, i] < 0, last | _MINUS << (8 * _used(last)), last)]
+        cols += decimals(v[:, i])
+    return _text(cols + _words('"/>\n'), len(v))
 
 
 def _triangle_rows(f: np.ndarray, col: np.ndarray | None, default: int | None) -> bytes:
     """``<triangle .../>`` rows of (k, 3) int64 faces; where ``col`` (k,) differs from
     ``default`` the row names its base material."""
-    parts = [b"<triangle", *_attributes(integers(f.ravel()), ("v1", "v2", "v3"))]
+    groups = _groups(int(f.max()) if len(f) else 0)
+    cols: list = []
+    for i in range(3):
+        cols += _words(f'<triangle v1="' if i == 0 else f'" v{i + 1}="')
+        cols += integers(f[:, i], groups)
+    end = _words('"/>\n')
     if col is not None:
         other = col != default
         if other.any():
-            c, k = integers(col)
-            parts += [(b' pid="1" p1="', other), (c, k & other[:, None]), (b'"', other)]
-    parts.append(b"/>\n")
-    return _rows(parts, len(f))
+            cols += [np.where(other, w, _NONE) for w in _words('" pid="1" p1="')]
+            cols += [np.where(other, w, _NONE) for w in integers(col)]
+    return _text(cols + end, len(f))
 
 
-def _attributes(text: tuple[np.ndarray, np.ndarray], names: Sequence[str]) -> list:
-    """:func:`_rows` parts of one attribute a name, from the fields ``text`` (chars and
-    keep, (k n, w) each, as :func:`integers` and :func:`decimals` give them) of a row's
-    ``n`` values one after another."""
-    chars, keep = (a.reshape(-1, len(names), a.shape[1]) for a in text)
-    parts: list = []
-    for i, name in enumerate(names):
-        parts += [f' {name}="'.encode(), (chars[:, i], keep[:, i]), b'"']
-    return parts
+def _words(text: str) -> list[np.uint32]:
+    """``text`` (ASCII) in four-byte words, the last padded with NUL bytes."""
+    raw = text.encode()
+    return [np.frombuffer(raw[i:i + 4].ljust(4, b"\0"), dtype=np.uint32)[0]
+            for i in range(0, len(raw), 4)]
 
 
-def _rows(parts: list, k: int) -> bytes:
-    """``k`` rows, each the concatenation of ``parts``: bytes (in every row), (bytes,
-    (k,) bool rows that have them), or (chars (k, w) uint8, keep (k, w) bool) fields."""
-    cs, ks = [], []
-    for p in parts:
-        if isinstance(p, bytes):
-            p = (p, None)
-        if isinstance(p[0], bytes):
-            row = np.frombuffer(p[0], dtype=np.uint8)
-            cs.append(np.broadcast_to(row, (k, len(row))))
-            ks.append(np.broadcast_to(True if p[1] is None else p[1][:, None], (k, len(row))))
-        else:
-            cs.append(p[0])
-            ks.append(p[1])
-    return np.concatenate(cs, axis=1)[np.concatenate(ks, axis=1)].tobytes()
+def _used(word: np.uint32) -> int:
+    """How many of ``word``'s bytes hold text (the rest are NUL padding)."""
+    return len(word.tobytes().rstrip(b"\0"))
 
 
-_FOUR = np.arange(10_000)
-# the ASCII digits of 0000..9999, four bytes each
-_DIGITS4 = np.ascontiguousarray(
-    (_FOUR[:, None] // [1000, 100, 10, 1] % 10 + 48).astype(np.uint8)).view(np.uint32)[:, 0]
-# trailing zeros of 0000..9999
-_TRAILING4 = sum((_FOUR % 10 ** k == 0).astype(np.int64) for k in range(1, 5))
+def _text(cols: list, k: int) -> bytes:
+    """``k`` rows of text, each the concatenation of ``cols``' four-byte words (a word,
+    the same in every row, or a (k,) uint32 array of them), NUL bytes left out."""
+    table = np.empty((k, len(cols)), dtype=np.uint32)
+    for j, c in enumerate(cols):
+        table[:, j] = c
+    # a byte filter in C: a boolean mask over a character table took 2.5 times as long
+    return table.tobytes().translate(None, b"\0")
 
 
-def _four(n: np.ndarray) -> np.ndarray:
-    """(k, 4) uint8 ASCII digits of (k,) int64 0 <= n < 10,000, zero-padded."""
-    return _DIGITS4[n].view(np.uint8).reshape(-1, 4)
+_N = np.arange(10_000)
+_PLACES = _N[:, None] // [1000, 100, 10, 1] % 10  # the four digits of 0000..9999
 
 
-def integers(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Decimal text of (k,) int64 n >= 0: (k, w) uint8 ASCII digits, right-aligned,
-    and (k, w) bool, the digits to keep (no leading zeros)."""
-    top = int(n.max()) if len(n) else 0
-    w = len(str(top))
-    groups = -(-w // 4)
-    chars = np.empty((len(n), 4 * groups), dtype=np.uint8)
-    rest = n
+def _table(chars: np.ndarray) -> np.ndarray:
+    """(10000,) uint32 words of (10000, 4) characters."""
+    return np.ascontiguousarray(chars.astype(np.uint8)).view(np.uint32)[:, 0].copy()
+
+
+# the four digits of 0000..9999: all of them; without leading zeros (0: none, "0" in
+# _LAST, a whole number's last group); without trailing zeros (a fraction's last)
+_FULL = _table(_PLACES + 48)
+_LEAD = _table(np.where(_N[:, None] < [1000, 100, 10, 1], 0, _PLACES + 48))
+_LAST = _LEAD.copy()
+_LAST[0] = _FULL[0] & np.uint32(0xFF000000)  # the 4th byte: little-endian's highest
+_TRAIL = _table(np.where(_N[:, None] % [10_000, 1000, 100, 10] == 0, 0, _PLACES + 48))
+_NONE = np.uint32(0)
+_MINUS = np.uint32(ord("-"))
+_POINT = _words(".")[0]
+_POW10 = 10 ** np.arange(19, dtype=np.int64)
+
+
+def _groups(top: int) -> int:
+    """How many groups of four digits the decimal digits of ``top`` >= 0 fill."""
+    return -(-len(str(top)) // 4)
+
+
+def integers(n: np.ndarray, groups: int | None = None) -> list[np.ndarray]:
+    """Decimal text of (k,) int64 0 <= n < 10^16 as (k,) uint32 words of four
+    characters, the most significant first, leading zeros as NUL bytes. ``groups``:
+    how many words (at least those of n's largest)."""
+    if groups is None:
+        groups = _groups(int(n.max()) if len(n) else 0)
+    out = []
+    above: np.ndarray | None = None  # a group before this one is not 0
     for g in range(groups - 1, -1, -1):
-        rest, four = np.divmod(rest, 10_000)
-        chars[:, 4 * g:4 * g + 4] = _four(four)
-    chars = chars[:, 4 * groups - w:]
-    keep = np.empty(chars.shape, dtype=bool)
-    keep[:, -1] = True
-    for i in range(1, w):  # the digit for 10^i is kept where n >= 10^i
-        keep[:, w - 1 - i] = n >= 10 ** i
-    return chars, keep
+        four = n // _POW10[4 * g] % 10_000 if g else n % 10_000
+        lead = _LAST if g == 0 else _LEAD
+        if above is None:
+            out.append(lead[four])
+            above = four > 0
+        else:
+            out.append(np.where(above, _FULL[four], lead[four]))
+            above |= four > 0
+    return out
 
 
-def decimals(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def decimals(v: np.ndarray) -> list[np.ndarray]:
     """Decimal text of (k,) float64 holding float32 values of magnitude below 1e9:
     nine significant digits, positional, trailing zeros dropped, which a float32
-    reader reads back exactly (nine digits are float32's round-trip bound).
-    Returns (k, w) uint8 characters and (k, w) bool, the ones to keep.
+    reader reads back exactly (nine digits are float32's round-trip bound), without
+    the sign. Returns (k,) uint32 words of four characters, NUL bytes left out.
 
-    The table's columns: a sign; ``0.`` and up to ``z`` zeros, for numbers below 1;
-    then the nine digits, with a point after any of the first ``p`` for numbers from
-    1 on (``z`` and ``p`` the most this chunk needs). A row keeps what its number has.
+    The words: the whole part's groups of four digits, as :func:`integers`; the
+    point; the fraction's groups, as many as this chunk's smallest number needs.
     """
     a = np.abs(v)
     nz = a > 0
@@ -256,38 +274,27 @@ def decimals(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     e = np.clip(e, -_E, _E - 10)
     e -= nz & (a < _POW[e + _E])  # log10 rounded across a power of ten
     e += a >= _POW[e + 1 + _E]
-    m = np.rint(a * _POW[8 - e + _E]).astype(np.int64)  # the nine digits
-    lo4, rest = np.divmod(m, 10_000)[::-1]
-    top, mid4 = np.divmod(rest, 10_000)
-    digits = np.empty((len(v), 9), dtype=np.uint8)
-    digits[:, 0] = top + 48
-    digits[:, 1:5], digits[:, 5:] = _four(mid4), _four(lo4)
-    trailing = np.where(lo4 != 0, _TRAILING4[lo4],
-                        4 + np.where(mid4 != 0, _TRAILING4[mid4], 4 + (top == 0)))
-    last = 8 - trailing  # the last digit that is not a zero, -1 for 0
-    small = e < 0
-    upto = np.maximum(e, last)  # the digits up to here are written
-    p = max(int(e.max()), 0) + 1  # digits before the point, at most
-    z = max(-int(e.min()) - 1, 0)  # zeros after the point, at most
-    chars = np.empty((len(v), 3 + z + 9 + p), dtype=np.uint8)
-    keep = np.empty(chars.shape, dtype=bool)
-    # column by column: each a long one-dimensional step (a row of 9 is too short
-    # for numpy's loops)
-    chars[:, 0], keep[:, 0] = ord("-"), v < 0
-    chars[:, 1], chars[:, 2], chars[:, 3:3 + z] = ord("0"), ord("."), ord("0")
-    keep[:, 1], keep[:, 2] = small, small
-    for i in range(z):
-        keep[:, 3 + i] = i < -e - 1
-    # d0 [.] d1 [.] ... d(p-1) [.] dp .. d8
-    at = 3 + z
-    chars[:, at:at + 2 * p:2] = digits[:, :p]
-    chars[:, at + 1:at + 2 * p:2] = ord(".")
-    chars[:, at + 2 * p:] = digits[:, p:]
-    for j in range(9):
-        keep[:, at + 2 * j if j < p else at + p + j] = j <= upto
-        if j < p:
-            keep[:, at + 2 * j + 1] = (e == j) & (last > j)
-    return chars, keep
+    m = np.rint(a * _POW[8 - e + _E]).astype(np.int64)  # the nine digits: a = m 10^(e-8)
+    places = 8 - e  # of m's digits, after the point
+    whole, frac = np.divmod(m, _POW10[np.minimum(places, 9)])
+    width = 4 * -(-int(places[nz].max()) // 4) if nz.any() else 0  # fraction digits
+    if width <= 16:
+        # the fraction as a fixed-point integer of ``width`` digits: below 10^16
+        fixed = frac * _POW10[width - np.where(nz, places, width)]
+        fours = [fixed // _POW10[width - 4 * (j + 1)] % 10_000 for j in range(width // 4)]
+    else:  # numbers below 1e-8: each group from m's digits that fall in it
+        fours = []
+        for j in range(width // 4):
+            shift = places - 4 * (j + 1)  # m's digits below this group's last
+            fours.append(frac * _POW10[np.clip(-shift, 0, 4)]
+                         // _POW10[np.clip(shift, 0, 18)] % 10_000)
+    out = integers(whole)
+    after = np.zeros(len(v), dtype=bool)  # a later group is not 0
+    words = []
+    for four in fours[::-1]:
+        words.append(np.where(after, _FULL[four], _TRAIL[four]))
+        after |= four > 0
+    return out + [np.where(after, _POINT, _NONE)] + words[::-1]
 
 
 _E = 60  # powers of ten from 1e-60 to 1e60: float32's range and some

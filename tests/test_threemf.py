@@ -1,3 +1,4 @@
+import re
 import zipfile
 from io import BytesIO
 
@@ -10,8 +11,10 @@ from fabricate.errors import FabricateError
 from test_export import read_3mf_strict
 
 
-def texts(chars, keep):
-    return [bytes(c[k]).decode() for c, k in zip(chars, keep)]
+def texts(words):
+    """Each row's text from (k,) uint32 word columns, NUL bytes left out."""
+    rows = np.stack(words, axis=1).view(np.uint8).reshape(len(words[0]), -1)
+    return [bytes(r).replace(b"\0", b"").decode() for r in rows]
 
 
 def float32_values(rng, n, lo_exp, hi_exp):
@@ -22,12 +25,15 @@ def float32_values(rng, n, lo_exp, hi_exp):
 
 # each case is formatted as one chunk: the table's layout follows the chunk's range
 @pytest.mark.parametrize("lo_exp, hi_exp", [(0, 3), (-1, 1), (-8, 0), (1, 3), (-44, 8), (0, 1)])
-def test_decimals_read_back_as_the_same_float32(lo_exp, hi_exp):
+def test_vertex_coordinates_read_back_as_the_same_float32(lo_exp, hi_exp):
     rng = np.random.default_rng([lo_exp + 50, hi_exp + 50])
-    x = np.concatenate([float32_values(rng, 20_000, lo_exp, hi_exp),
+    x = np.concatenate([float32_values(rng, 20_001, lo_exp, hi_exp),
                         [0.0, -0.0, 1.0, 10.0, 100.0, 0.125, 125.0, 9.99999905, 0.099999994]])
     x = x.astype(np.float32).astype(np.float64)
-    out = texts(*threemf.decimals(x))
+    rows = threemf._vertex_rows(x.reshape(-1, 3)).decode()
+    out = [t for row in re.findall(r'<vertex x="(.*?)" y="(.*?)" z="(.*?)"/>\n', rows)
+           for t in row]
+    assert len(out) == len(x) and rows.count("\n") == len(x) // 3
     assert np.array_equal(np.array([float(t) for t in out]).astype(np.float32),
                           x.astype(np.float32))
     for t, value in zip(out, x):
@@ -40,11 +46,11 @@ def test_decimals_read_back_as_the_same_float32(lo_exp, hi_exp):
 
 def test_integers_are_their_decimal_strings():
     n = np.array([0, 7, 9, 10, 99, 100, 9999, 10_000, 123_456, 4_294_967_295, 10 ** 13 + 5])
-    assert texts(*threemf.integers(n)) == [str(i) for i in n.tolist()]
+    assert texts(threemf.integers(n)) == [str(i) for i in n.tolist()]
     rng = np.random.default_rng(3)
     m = rng.integers(0, 10 ** 7, 5000)
-    assert texts(*threemf.integers(m)) == [str(i) for i in m.tolist()]
-    assert texts(*threemf.integers(np.zeros(3, dtype=np.int64))) == ["0", "0", "0"]
+    assert texts(threemf.integers(m)) == [str(i) for i in m.tolist()]
+    assert texts(threemf.integers(np.zeros(3, dtype=np.int64))) == ["0", "0", "0"]
 
 
 def lib3mf_arrays(obj):
