@@ -202,7 +202,9 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
     # as soon as it is placed: while its checks run (see _Products)
     spec_hash = hashlib.sha256(spec.source.encode("utf-8")).hexdigest()
     products = _Products(spec, spec_hash, reduced, poly, preview_png,
-                         out_dir is not None and "3mf" in spec.formats)
+                         out_dir is not None and "3mf" in spec.formats,
+                         out_dir is not None and "stl" in spec.formats,
+                         (profile.max_overhang, profile.nozzle_diameter))
     try:
         with stage("union"):
             _, mesh, verification, attempts, info = _solidify_verified(
@@ -232,10 +234,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
             made = products.of(mesh, info["plate_owner"], parts_3mf)
             tri_color, color_keys, palette = made.colours.result()
         with stage("analysis"):
-            # computed once for the analysis and the STL (flower n = 7: 0.16 s each)
-            shape = mesh.areas_normals()
-            over, contact = analysis.underside(mesh, profile.max_overhang,
-                                               profile.nozzle_diameter, shape)
+            over, contact = made.underside.result()
         rep: dict[str, Any] = {
             "name": spec.name,
             "fabricate": __version__,
@@ -288,7 +287,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
             with stage("export"):
                 export.remove_stale_parts(out_dir, spec.name)
                 with export.Publication() as files:
-                    for path, data in _files(spec, out_dir, mesh, shape[1],
+                    for path, data in _files(spec, out_dir, made.stl,
                                              made.png if preview_png else None, made.threemf):
                         files.add(path, data)
                 outputs += files.paths
@@ -318,6 +317,8 @@ class _Made:
     colours: Future  # (tri_color (f,) int64, colour keys (k,) int64, palette [(r, g, b)])
     png: Future  # bytes, or None without a preview
     threemf: Future  # bytearray, or None without a 3MF
+    underside: Future  # (analysis.Overhang, bed contact mm²): see analysis.underside
+    stl: Future  # bytearray, or None without an STL
 
 
 class _Products:
@@ -339,10 +340,11 @@ class _Products:
     """
 
     def __init__(self, spec: Spec, spec_hash: str, seg: Segments, poly: Polygons, png: bool,
-                 threemf: bool) -> None:
+                 threemf: bool, stl: bool, underside: tuple[float, float]) -> None:
         self._pool, self._spec, self._hash = ThreadPoolExecutor(1), spec, spec_hash
         self._drawing = ThreadPoolExecutor(1)
         self._seg, self._poly, self._png, self._threemf = seg, poly, png, threemf
+        self._stl, self._underside = stl, underside  # (max overhang °, near bed mm)
         self._mesh: Mesh | None = None
         self._made: _Made | None = None
 
@@ -352,7 +354,7 @@ class _Products:
         the multi-material 3MF's, or None; ``after``: the checks are done); None: stop
         making those started last."""
         self._mesh = mesh
-        self._made = made = None if mesh is None else _Made(Future(), Future(), Future())
+        self._made = made = None if mesh is None else _Made(*(Future() for _ in range(5)))
         if mesh is not None:
             self._pool.submit(self._make, mesh, plate_owner, parts, made, after)
 
@@ -373,7 +375,8 @@ class _Products:
     def _make(self, mesh: Mesh, plate_owner: np.ndarray,
               parts: list[tuple[int, Mesh]] | None, made: _Made, after: bool) -> None:
         spec = self._spec
-        mine = [made.colours, made.png, made.threemf]  # the futures set on this thread
+        # the futures set on this thread
+        mine = [made.colours, made.png, made.threemf, made.underside, made.stl]
         try:
             if self._mesh is not mesh:
                 return
@@ -387,12 +390,17 @@ class _Products:
             rgb = np.asarray(palette, dtype=np.uint8)[tri_color]
             thumb: Callable[[], bytes] | None = None
             drawn: list = []  # the picture, where it is drawn for the thumbnail here
-            if self._png and self._threemf and (after or len(mesh.faces) >= SIDE_BY_SIDE):
+            beside = self._png and self._threemf and (after or len(mesh.faces) >= SIDE_BY_SIDE)
+            if beside:
                 mine.remove(made.png)
                 shrunk: Future = Future()
                 self._drawing.submit(self._draw, mesh, rgb, made.png, shrunk)
                 thumb = shrunk.result
-            elif self._png and self._threemf:
+            # on the drawing thread, after the picture where that is drawn there (the
+            # 3MF waits for its thumbnail)
+            self._drawing.submit(self._measure, mesh, made)
+            del mine[-2:]  # made.underside and made.stl are set there
+            if not beside and self._png and self._threemf:
                 # the 3MF's model first, then the picture, for its thumbnail (shrunk
                 # from the picture itself, not from its PNG) and the preview, whose
                 # PNG is made while the 3MF is written: the picture is the shorter of
@@ -402,7 +410,7 @@ class _Products:
                     return preview.thumbnail(drawn[0])
 
                 thumb = small
-            else:
+            elif not beside:
                 made.png.set_result(preview.render(mesh, rgb) if self._png else None)
             if self._mesh is not mesh:
                 return
@@ -412,6 +420,25 @@ class _Products:
                 made.png.set_result(preview.png(drawn[0]))
         except BaseException as e:  # raised where the build asks for the product
             for f in mine:
+                if not f.done():
+                    f.set_exception(e)
+
+    def _measure(self, mesh: Mesh, made: _Made) -> None:
+        """The underside's analysis and the STL's bytes, from one computation of the
+        faces' areas and normals: made here, beside the checks, they had been the
+        build's last work on one core (flower n = 7: 0.45 s)."""
+        if self._mesh is not mesh:
+            made.underside.cancel()
+            made.stl.cancel()
+            return
+        try:
+            shape = mesh.areas_normals()
+            made.underside.set_result(analysis.underside(mesh, *self._underside, shape))
+            made.stl.set_result(export.stl_bytes(
+                mesh, f"fabricate {__version__} {self._spec.name}", shape[1])
+                if self._stl else None)
+        except BaseException as e:
+            for f in (made.underside, made.stl):
                 if not f.done():
                     f.set_exception(e)
 
@@ -432,13 +459,12 @@ class _Products:
                     f.set_exception(e)
 
 
-def _files(spec: Spec, out_dir: Path, mesh: Mesh, normals: np.ndarray, png: Future | None,
+def _files(spec: Spec, out_dir: Path, stl: Future, png: Future | None,
            threemf: Future) -> Iterator[tuple[Path, bytes]]:
-    """Every output file's path and bytes, the STL's made (and written by the caller)
-    while the 3MF and the preview are still being made on their threads."""
+    """Every output file's path and bytes, each written (by the caller) as soon as
+    it is made, while the others may still be made on their threads."""
     if "stl" in spec.formats:
-        yield (out_dir / f"{spec.name}.stl",
-               export.stl_bytes(mesh, f"fabricate {__version__} {spec.name}", normals))
+        yield out_dir / f"{spec.name}.stl", stl.result()
     if "3mf" in spec.formats:
         yield out_dir / f"{spec.name}.3mf", threemf.result()
     drawn = png.result() if png is not None else None

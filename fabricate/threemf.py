@@ -178,7 +178,7 @@ def _triangle_rows(f: np.ndarray, col: np.ndarray | None, default: int | None) -
     groups = _groups(int(f.max()) if len(f) else 0)
     cols: list = []
     for i in range(3):
-        cols += _words(f'<triangle v1="' if i == 0 else f'" v{i + 1}="')
+        cols += _words('<triangle v1="' if i == 0 else f'" v{i + 1}="')
         cols += integers(f[:, i], groups)
     end = _words('"/>\n')
     if col is not None:
