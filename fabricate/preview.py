@@ -75,7 +75,9 @@ def picture(mesh: Mesh, face_rgb: np.ndarray, size: tuple[int, int] = (800, 600)
     shade = 0.35 + 0.65 * np.clip(n @ light, 0.0, 1.0)
     rgb = np.clip(face_rgb[seen].astype(np.float64) * shade[:, None], 0, 255).astype(np.uint8)
     pixels.reshape(-1, 3)[hit] = rgb[which.reshape(-1)]
-    return Image.fromarray(pixels, "RGB").resize((w, h), Image.LANCZOS)
+    # each pixel the mean of its ss x ss samples: Lanczos' resize took 28 ms of the
+    # flower n = 5's 0.2 s picture, this 2 ms
+    return Image.fromarray(pixels, "RGB").reduce(ss)
 
 
 # Pixels drawn per numpy pass (about 60 bytes each while drawn).
