@@ -80,24 +80,67 @@ class Shared:
     copies: int
 
 
-def find(axiom: str, grammar: Grammar, iterations: int, drawn: Segments, kept: Segments,
-         sides: np.ndarray, span: np.ndarray) -> Shared | None:
-    """The shared sub-structures of one section, or None where nothing repeats.
+@dataclass(frozen=True)
+class Placements:
+    """Where a D0L derivation places each sub-structure (:class:`_Tree`), and for each
+    one placed more than once the rigid motions that best take its first placement
+    onto the others (:class:`_Group`). Read off the drawn segments alone, before they
+    are reduced: found while they are (flower n = 7: 0.13 s of fits beside 0.43 s)."""
 
-    drawn : the turtle's segments of the section, in drawing order.
-    kept, sides, span : the reduced capsules (:class:`reduce.Reduced`): each covers
-        drawn segments span[i, 0] .. span[i, 1].
-    The grammar must be plain (D0L) and the derived string free of ``%`` (a cut
-    changes which of a substring's segments are drawn).
-    """
+    tree: _Tree
+    groups: tuple[_Group, ...]
+
+
+@dataclass(frozen=True)
+class _Group:
+    """The placements of one sub-structure: ``nodes`` (g,) int64 in the tree, in
+    drawing order; ``points`` (g, 2q, 3) float64 the ends of q of the drawn segments
+    of each, the same ones in each; ``first`` :func:`_fit` of the first onto each."""
+
+    nodes: np.ndarray
+    points: np.ndarray
+    first: tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def placements(axiom: str, grammar: Grammar, iterations: int,
+               drawn: Segments) -> Placements | None:
+    """The placements of the derivation of ``axiom`` by ``grammar`` that drew ``drawn``
+    (the turtle's segments of one section, in drawing order), or None where nothing
+    can be shared: the grammar must be plain (D0L) and the derived string free of
+    ``%`` (a cut changes which of a substring's segments are drawn)."""
     succ = {r.predecessor.symbol: r.successor_text for r in grammar.rules}
     if not grammar.plain or "%" in axiom or any("%" in t for t in succ.values()):
         return None
     tree = _tree(axiom, succ, iterations)
     if tree is None or tree.s1[0] != len(drawn):
         return None
+    groups = []
+    order = np.lexsort((tree.s0[1:], tree.key[1:])) + 1
+    bounds = np.flatnonzero(np.diff(tree.key[order])) + 1
+    for nodes in np.split(order, bounds):
+        if len(nodes) < 2:
+            continue
+        size = int(tree.s1[nodes[0]] - tree.s0[nodes[0]])
+        pick = np.unique(np.linspace(0, size - 1, min(size, FIT_SEGMENTS)).astype(np.int64))
+        at = tree.s0[nodes][:, None] + pick[None, :]
+        points = np.concatenate([drawn.start[at], drawn.end[at]], axis=1)  # (g, 2q, 3)
+        groups.append(_Group(nodes, points, _fit(points[0], points)))
+    return Placements(tree, tuple(groups))
+
+
+def find(placed: Placements | None, kept: Segments, sides: np.ndarray,
+         span: np.ndarray) -> Shared | None:
+    """The shared sub-structures of one section, or None where nothing repeats.
+
+    placed : :func:`placements` of the section's drawn segments (None: nothing is).
+    kept, sides, span : the reduced capsules (:class:`reduce.Reduced`): each covers
+        drawn segments span[i, 0] .. span[i, 1].
+    """
+    if placed is None:
+        return None
+    tree = placed.tree
     owner = _owners(tree, span)
-    cls, rep, motion = _classes(tree, drawn, kept, sides, span)
+    cls, rep, motion = _classes(placed, kept, sides, span)
     members = np.bincount(cls[cls >= 0], minlength=len(rep))
     shared = members >= 2
     if not shared.any():
@@ -215,7 +258,7 @@ def _owners(tree: _Tree, span: np.ndarray) -> np.ndarray:
     return owner
 
 
-def _classes(tree: _Tree, drawn: Segments, kept: Segments, sides: np.ndarray,
+def _classes(placed: Placements, kept: Segments, sides: np.ndarray,
              span: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sort the placements of each sub-structure into copies of a few representatives.
 
@@ -223,21 +266,15 @@ def _classes(tree: _Tree, drawn: Segments, kept: Segments, sides: np.ndarray,
     representative placement of each class, (p, 3, 4) float64 the rigid motion
     from its representative to each placement (identity for the representatives).
     """
+    tree = placed.tree
     p = len(tree.key)
     cls = np.full(p, -1, dtype=np.int64)
     motion = np.broadcast_to(np.eye(3, 4), (p, 3, 4)).copy()
     reps: list[int] = []
     ends = np.stack([kept.start, kept.end], axis=1)  # (m, 2, 3)
     attrs = np.column_stack([kept.radius.view(np.int64), sides])
-    order = np.lexsort((tree.s0[1:], tree.key[1:])) + 1
-    bounds = np.flatnonzero(np.diff(tree.key[order])) + 1
-    for nodes in np.split(order, bounds):
-        if len(nodes) < 2:
-            continue
-        size = int(tree.s1[nodes[0]] - tree.s0[nodes[0]])
-        pick = np.unique(np.linspace(0, size - 1, min(size, FIT_SEGMENTS)).astype(np.int64))
-        at = tree.s0[nodes][:, None] + pick[None, :]
-        pts = np.concatenate([drawn.start[at], drawn.end[at]], axis=1)  # (g, 2q, 3)
+    for group in placed.groups:
+        nodes, pts = group.nodes, group.points
         # placements of one sub-structure never nest (they are the same number of
         # rewrites deep): each capsule lies in at most one, found by where it starts
         at = np.searchsorted(tree.s0[nodes], span[:, 0], side="right") - 1
@@ -246,11 +283,13 @@ def _classes(tree: _Tree, drawn: Segments, kept: Segments, sides: np.ndarray,
         count = np.bincount(at[inside], minlength=len(nodes))
         first = np.cumsum(count) - count
         left = np.arange(len(nodes))
+        fitted: tuple | None = group.first  # the first placement onto all of them
         for _ in range(MAX_CLASSES):
             if len(left) < 2:
                 break
             r = left[0]
-            rot, shift, err = _fit(pts[r], pts[left])
+            rot, shift, err = fitted if fitted is not None else _fit(pts[r], pts[left])
+            fitted = None
             same = (err <= EPS) & (count[left] == count[r])
             m = int(count[r])
             if m and same.any():

@@ -179,13 +179,18 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         thin = base.radius < tol.min_radius
         if thin.any():
             base = replace(base, radius=np.maximum(base.radius, tol.min_radius))
-        plan_r = reduce.reduce(base, tol.chord_error)
-        reduced = plan_r.segments
-        shared = None
         # colour regions are rebuilt from every capsule's solid (materials.regions)
-        if isinstance(spec.lsystem.axiom, str) and not multi_material:
-            shared = instances.find(spec.lsystem.axiom, spec.lsystem.grammar, iterations, base,
-                                    reduced, plan_r.sides, plan_r.span)
+        sharing = isinstance(spec.lsystem.axiom, str) and not multi_material
+        # the placements of shared sub-structures are read off the drawn segments on a
+        # thread of their own while those are reduced (numpy and scipy let go of the
+        # GIL; flower n = 7: 0.13 s of fits that ran after the reduction's 0.43 s)
+        with ThreadPoolExecutor(1) as pool:
+            placed = pool.submit(instances.placements, spec.lsystem.axiom,
+                                 spec.lsystem.grammar, iterations, base) if sharing else None
+            plan_r = reduce.reduce(base, tol.chord_error)
+            reduced = plan_r.segments
+            shared = None if placed is None else instances.find(
+                placed.result(), reduced, plan_r.sides, plan_r.span)
     if len(reduced) * spec.copies > MAX_CAPSULES:
         raise SpecError(f"lsystem.iterations: the figure keeps {len(reduced) * spec.copies:,} "
                         f"capsules after reduction, more than the limit of {MAX_CAPSULES:,}; "

@@ -27,8 +27,8 @@ def _section(text: str):
     drawn, _ = turtle.interpret(mods, s.turtle, s.lsystem.angle, n)
     drawn = replace(drawn, radius=np.maximum(drawn.radius, TOL.min_radius))
     r = reduce.reduce(drawn, TOL.chord_error)
-    shared = instances.find(s.lsystem.axiom, s.lsystem.grammar, n, drawn, r.segments, r.sides,
-                            r.span)
+    shared = instances.find(instances.placements(s.lsystem.axiom, s.lsystem.grammar, n, drawn),
+                            r.segments, r.sides, r.span)
     return r, shared
 
 
@@ -117,7 +117,7 @@ def test_only_plain_systems_without_cuts_are_shared(rules):
     r = reduce.reduce(drawn, TOL.chord_error)
     assert len(r.segments) > 3
     # the grammar alone decides (the pipeline passes string axioms only)
-    assert instances.find("F", s.lsystem.grammar, n, drawn, r.segments, r.sides, r.span) is None
+    assert instances.placements("F", s.lsystem.grammar, n, drawn) is None
 
 
 def test_shared_union_is_the_flat_union_within_the_tolerance():
