@@ -47,7 +47,7 @@ STEPS = [
     "checks.measure", "checks.topology", "symmetry.covered", "checks._crossing_among",
     "checks.enclosed_volume", "mesh.collapse_near", "colors.triangle_keys", "pipeline._threemf",
     "preview.picture", "preview.thumbnail", "preview.png", "analysis.underside",
-    "export.stl_bytes",
+    "export.stage",
 ]
 
 calls: list[tuple[str, str, float, float, float, str]] = []

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import os
 import tempfile
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +45,42 @@ def _file_mode() -> int:
 FILE_MODE = _file_mode()
 
 
+@dataclass(frozen=True)
+class Staged:
+    """A file written and flushed to disk under a hidden temporary name beside its
+    target ``path``, not yet renamed onto it (:func:`stage`)."""
+
+    tmp: str
+    path: Path
+
+    def discard(self) -> None:
+        """Remove the temporary file (gone already where it was published)."""
+        try:
+            os.unlink(self.tmp)
+        except FileNotFoundError:
+            pass
+
+
+def stage(path: Path, chunks: Iterable[bytes]) -> Staged:
+    """``chunks`` written one after the other and flushed to disk under a hidden
+    temporary name beside ``path`` (removed again if anything fails)."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
+    staged = Staged(tmp, path)
+    try:
+        if hasattr(os, "fchmod"):  # mkstemp's 0600 would outlive the rename
+            os.fchmod(fd, FILE_MODE)
+        with os.fdopen(fd, "wb") as fh:
+            for chunk in chunks:
+                fh.write(chunk)
+            fh.flush()
+            os.fsync(fh.fileno())
+    except BaseException:
+        staged.discard()
+        raise
+    return staged
+
+
 class Publication:
     """Files that appear together or not at all: each written to a hidden temporary
     name beside its target and flushed to disk as it is added, all renamed onto
@@ -52,22 +89,18 @@ class Publication:
 
     Written as they come, a file's write goes on while the next one is still being
     made (the flower n = 7's 113 MB STL took 0.3-0.4 s, written while the 3MF was).
+    A file staged elsewhere (:func:`stage`, on another thread) joins with :meth:`adopt`.
     """
 
     def __init__(self) -> None:
-        self._staged: list[tuple[str, Path]] = []
+        self._staged: list[Staged] = []
         self.paths: list[Path] = []
 
     def add(self, path: Path, data: bytes) -> None:
-        path = Path(path)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
-        self._staged.append((tmp, path))
-        if hasattr(os, "fchmod"):  # mkstemp's 0600 would outlive the rename
-            os.fchmod(fd, FILE_MODE)
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+        self.adopt(stage(path, [data]))
+
+    def adopt(self, staged: Staged) -> None:
+        self._staged.append(staged)
 
     def __enter__(self) -> Publication:
         return self
@@ -76,35 +109,34 @@ class Publication:
         try:
             if kind is None:
                 while self._staged:
-                    tmp, path = self._staged[0]
-                    os.replace(tmp, path)
-                    self._staged.pop(0)
-                    self.paths.append(path)
+                    os.replace(self._staged[0].tmp, self._staged[0].path)
+                    self.paths.append(self._staged.pop(0).path)
         finally:
-            for tmp, _ in self._staged:  # what failed, or was not renamed
-                try:
-                    os.unlink(tmp)
-                except FileNotFoundError:
-                    pass
+            for staged in self._staged:  # what failed, or was not renamed
+                staged.discard()
             self._staged.clear()
 
 
 def stl_bytes(mesh: Mesh, header: str = "fabricate",
-              normals: np.ndarray | None = None) -> bytearray:
+              normals: np.ndarray | None = None) -> bytes:
+    """Binary STL of ``mesh`` (:func:`stl_chunks`) in one piece."""
+    return b"".join(stl_chunks(mesh, header, normals))
+
+
+def stl_chunks(mesh: Mesh, header: str = "fabricate",
+               normals: np.ndarray | None = None) -> Iterator[bytes]:
     """Binary STL of ``mesh`` in millimetres (float32 positions, unit facet normals;
-    ``normals`` (f, 3): the mesh's, where they were computed already)."""
-    f = len(mesh.faces)
-    data = bytearray(84 + 50 * f)
-    data[:80] = header.encode("ascii", "replace")[:80].ljust(80, b" ")
-    data[80:84] = np.uint32(f).tobytes()
-    # the records are filled in place, a chunk of faces at a time: the whole file
-    # is then the only large thing this makes
-    rec = np.frombuffer(data, dtype=_STL_RECORD, offset=84)
+    ``normals`` (f, 3): the mesh's, where they were computed already), a chunk of
+    faces at a time: written as it is made, the whole file is never in memory (the
+    flower n = 7's is 113 MB, and it is made while the mesh is checked)."""
+    yield (header.encode("ascii", "replace")[:80].ljust(80, b" ")
+           + np.uint32(len(mesh.faces)).tobytes())
     for part, _, tri in mesh.corner_chunks():
-        rec["n"][part] = areas_normals(tri)[1] if normals is None else normals[part]
+        rec = np.zeros(len(tri), dtype=_STL_RECORD)
+        rec["n"] = areas_normals(tri)[1] if normals is None else normals[part]
         # the float32 positions are the mesh's own (Mesh.vertices are float32 values)
-        rec["v"][part] = tri
-    return data
+        rec["v"] = tri
+        yield rec.tobytes()
 
 
 _STL_RECORD = np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])

@@ -148,6 +148,9 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
     tol = Tolerances.from_profile(profile)
     stage = _Stages(progress)
     out_dir = _prepare_out_dir(out_dir) if out_dir is not None else None
+    if out_dir is not None:
+        # before this build stages its own (the STL is written while it is checked)
+        export.remove_stale_parts(out_dir, spec.name)
 
     with stage("rewrite"):
         modules, iterations = derive(spec)
@@ -208,7 +211,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
     spec_hash = hashlib.sha256(spec.source.encode("utf-8")).hexdigest()
     products = _Products(spec, spec_hash, reduced, poly, preview_png,
                          out_dir is not None and "3mf" in spec.formats,
-                         out_dir is not None and "stl" in spec.formats,
+                         out_dir if "stl" in spec.formats else None,
                          (profile.max_overhang, profile.nozzle_diameter))
     try:
         with stage("union"):
@@ -290,11 +293,13 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         outputs: list[Path] = []
         if out_dir is not None:
             with stage("export"):
-                export.remove_stale_parts(out_dir, spec.name)
                 with export.Publication() as files:
-                    for path, data in _files(spec, out_dir, made.stl,
-                                             made.png if preview_png else None, made.threemf):
-                        files.add(path, data)
+                    for out in _files(spec, out_dir, made.stl,
+                                      made.png if preview_png else None, made.threemf):
+                        if isinstance(out, export.Staged):
+                            files.adopt(out)
+                        else:
+                            files.add(*out)
                 outputs += files.paths
         png = None
         if preview_png:
@@ -323,7 +328,7 @@ class _Made:
     png: Future  # bytes, or None without a preview
     threemf: Future  # bytearray, or None without a 3MF
     underside: Future  # (analysis.Overhang, bed contact mm²): see analysis.underside
-    stl: Future  # bytearray, or None without an STL
+    stl: Future  # export.Staged: the STL written under a temporary name; or None
 
 
 class _Products:
@@ -345,11 +350,13 @@ class _Products:
     """
 
     def __init__(self, spec: Spec, spec_hash: str, seg: Segments, poly: Polygons, png: bool,
-                 threemf: bool, stl: bool, underside: tuple[float, float]) -> None:
+                 threemf: bool, stl: Path | None, underside: tuple[float, float]) -> None:
         self._pool, self._spec, self._hash = ThreadPoolExecutor(1), spec, spec_hash
         self._drawing = ThreadPoolExecutor(1)
         self._seg, self._poly, self._png, self._threemf = seg, poly, png, threemf
-        self._stl, self._underside = stl, underside  # (max overhang °, near bed mm)
+        # the folder the STL is written into (None: no STL); (max overhang °, near bed mm)
+        self._stl, self._underside = stl, underside
+        self._staged: list[export.Staged] = []  # removed at close unless published
         self._mesh: Mesh | None = None
         self._made: _Made | None = None
 
@@ -376,6 +383,8 @@ class _Products:
         self._mesh = self._made = None
         self._pool.shutdown(wait=True)
         self._drawing.shutdown(wait=True)
+        for staged in self._staged:
+            staged.discard()
 
     def _make(self, mesh: Mesh, plate_owner: np.ndarray,
               parts: list[tuple[int, Mesh]] | None, made: _Made, after: bool) -> None:
@@ -429,9 +438,11 @@ class _Products:
                     f.set_exception(e)
 
     def _measure(self, mesh: Mesh, made: _Made) -> None:
-        """The underside's analysis and the STL's bytes, from one computation of the
-        faces' areas and normals: made here, beside the checks, they had been the
-        build's last work on one core (flower n = 7: 0.45 s)."""
+        """The underside's analysis and the STL, from one computation of the faces'
+        areas and normals, the STL written a chunk of faces at a time under a
+        temporary name in the output folder: made here, beside the checks, they had
+        been the build's last work on one core (flower n = 7: 0.45 s, then 0.3 s of
+        writing), and the whole STL in memory (113 MB) was the build's peak."""
         if self._mesh is not mesh:
             made.underside.cancel()
             made.stl.cancel()
@@ -439,9 +450,12 @@ class _Products:
         try:
             shape = mesh.areas_normals()
             made.underside.set_result(analysis.underside(mesh, *self._underside, shape))
-            made.stl.set_result(export.stl_bytes(
-                mesh, f"fabricate {__version__} {self._spec.name}", shape[1])
-                if self._stl else None)
+            staged = None
+            if self._stl is not None:
+                staged = export.stage(self._stl / f"{self._spec.name}.stl", export.stl_chunks(
+                    mesh, f"fabricate {__version__} {self._spec.name}", shape[1]))
+                self._staged.append(staged)
+            made.stl.set_result(staged)
         except BaseException as e:
             for f in (made.underside, made.stl):
                 if not f.done():
@@ -465,11 +479,12 @@ class _Products:
 
 
 def _files(spec: Spec, out_dir: Path, stl: Future, png: Future | None,
-           threemf: Future) -> Iterator[tuple[Path, bytes]]:
-    """Every output file's path and bytes, each written (by the caller) as soon as
-    it is made, while the others may still be made on their threads."""
+           threemf: Future) -> Iterator[export.Staged | tuple[Path, bytes]]:
+    """Every output file: the STL staged already on its thread; the others' paths
+    and bytes, each written (by the caller) as soon as it is made, while the next
+    may still be made on its thread."""
     if "stl" in spec.formats:
-        yield out_dir / f"{spec.name}.stl", stl.result()
+        yield stl.result()
     if "3mf" in spec.formats:
         yield out_dir / f"{spec.name}.3mf", threemf.result()
     drawn = png.result() if png is not None else None

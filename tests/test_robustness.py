@@ -59,11 +59,21 @@ def test_failure_inside_the_writer_keeps_earlier_outputs(tmp_path, monkeypatch):
     def broken(*args, **kwargs):
         raise RuntimeError("writer exploded")
 
+    staged = []
+    real_stage = export.stage
+
+    def stage(path, chunks):
+        staged.append(real_stage(path, chunks))
+        return staged[-1]
+
     monkeypatch.setattr(export, "threemf_bytes", broken)
+    monkeypatch.setattr(export, "stage", stage)
     with pytest.raises(RuntimeError):
         pipeline.build(s.with_iterations(2), MK4, tmp_path / "o")
     after = {q.name: q.read_bytes() for q in (tmp_path / "o").iterdir()}
     assert after == before  # all earlier files, unchanged; no partial new ones
+    # the STL had been written under its temporary name while the 3MF was made
+    assert [x.path.name for x in staged] == ["w.stl"]
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
