@@ -40,11 +40,14 @@ def underside(mesh: Mesh, max_overhang: float, near_bed: float,
     needed when counted faces cover at least 0.5 % of the surface and 1 mm².
     """
     area, n = mesh.areas_normals() if shape is None else shape
-    z = np.take(mesh.vertices[:, 2], mesh.faces)
-    over = float(area[steep(n[:, 2], z.mean(axis=1), max_overhang, near_bed)].sum())
+    # each corner's height a column at a time, from a contiguous copy of the heights:
+    # the (f, 3) gather and its row means took 0.095 of 0.126 s at 2.26M faces
+    z = np.ascontiguousarray(mesh.vertices[:, 2])
+    z0, z1, z2 = (np.take(z, mesh.faces[:, k]) for k in range(3))
+    over = float(area[steep(n[:, 2], (z0 + z1 + z2) / 3.0, max_overhang, near_bed)].sum())
     total = float(area.sum())
     pct = 100.0 * over / total if total > 0 else 0.0
-    flat = np.all(z < ON_BED, axis=1) & (n[:, 2] < -0.999)
+    flat = (z0 < ON_BED) & (z1 < ON_BED) & (z2 < ON_BED) & (n[:, 2] < -0.999)
     return Overhang(over, pct, bool(pct >= 0.5 and over >= 1.0)), float(area[flat].sum())
 
 

@@ -161,6 +161,10 @@ class Topology:
     bad_faces: np.ndarray
 
 
+# Edge keys (below nv²) and corners (below 3 f) share one unsigned word where both fit.
+PACKED_BITS = 64
+
+
 def topology(mesh: Mesh) -> Topology:
     """Count boundary, non-manifold and flipped edges, pinched vertices, bodies and genus.
 
@@ -189,9 +193,23 @@ def topology(mesh: Mesh) -> Topology:
     undirected = np.minimum(tail, head).astype(np.int64)
     undirected *= nv
     undirected += np.maximum(tail, head)
-    order = np.argsort(undirected, kind="stable")
-    u = undirected[order]
-    del undirected
+    bits = nc.bit_length()
+    if (nv * nv).bit_length() + bits <= PACKED_BITS:
+        # the corner in the key's low bits: a plain sort of one array gives the stable
+        # order and the sorted keys (flower n = 7: 0.30 -> 0.21 s with the unpacking)
+        packed = undirected.astype(np.uint64)
+        del undirected
+        packed <<= np.uint64(bits)
+        packed |= np.arange(nc, dtype=np.uint64)
+        packed.sort()
+        order = (packed & np.uint64((1 << bits) - 1)).astype(np.int64)
+        packed >>= np.uint64(bits)
+        u = packed.view(np.int64)
+        del packed
+    else:
+        order = np.argsort(undirected, kind="stable")
+        u = undirected[order]
+        del undirected
     first = np.flatnonzero(np.r_[True, u[1:] != u[:-1]])
     del u
     edges = len(first)

@@ -175,6 +175,26 @@ def test_an_edge_of_three_faces_is_non_manifold():
     assert {0, len(f) - 1} <= set(t.bad_faces.tolist())
 
 
+def test_edges_sorted_with_their_corners_packed_or_not_count_alike(monkeypatch):
+    cube = trimesh.creation.box((2, 2, 2))
+    f = np.asarray(cube.faces, np.int64)
+    fin = (np.vstack([cube.vertices, [[3.0, 3.0, 3.0]]]), np.vstack([f, [[f[0, 0], f[0, 1], 8]]]))
+    flipped = (cube.vertices, np.vstack([f[:3], f[3][::-1], f[4:]]))
+    meshes = [mesh_of(trimesh.creation.torus(major_radius=10.0, minor_radius=3.0)),
+              mesh_from(*fin), mesh_from(*flipped), mesh_from(cube.vertices, f[1:]),
+              mesh_of(trimesh.util.concatenate([cube, cube.copy().apply_translation((2, 2, 2))]))]
+    packed = [checks.topology(m) for m in meshes]
+    monkeypatch.setattr(checks, "PACKED_BITS", 0)  # a stable argsort of the keys instead
+    for m, p in zip(meshes, packed):
+        t = checks.topology(m)
+        assert t.bad_faces.tolist() == p.bad_faces.tolist()
+        assert (t.boundary_edges, t.non_manifold_edges, t.flipped_edges, t.non_manifold_vertices,
+                t.bodies, t.genus) == (p.boundary_edges, p.non_manifold_edges, p.flipped_edges,
+                                       p.non_manifold_vertices, p.bodies, p.genus)
+    assert [p.boundary_edges for p in packed] == [0, 2, 0, 3, 0]
+    assert [p.flipped_edges for p in packed] == [0, 1, 3, 0, 0]  # the fin runs a -> b too
+
+
 def test_boxes_tested_in_parallel_find_every_crossing(monkeypatch):
     # a row of overlapping spheres, merely put together: their faces cross along every
     # circle where two meet, and the boxes' cuts (median face centres) fall among them
