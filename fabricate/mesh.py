@@ -61,8 +61,13 @@ class Mesh:
     def areas_normals(self) -> tuple[np.ndarray, np.ndarray]:
         """(f,) face areas in mm² and (f, 3) unit normals."""
         area, unit = np.empty(len(self.faces)), np.empty((len(self.faces), 3))
-        for part, _, tri in self.corner_chunks():
-            area[part], unit[part] = areas_normals(tri)
+        # corners gathered a coordinate at a time, from the positions' transpose: each
+        # step then runs along contiguous rows (flower n = 7: 0.24 -> 0.14 s)
+        vt = np.ascontiguousarray(self.vertices.T)
+        for part in chunks(len(self.faces)):
+            c = [np.take(vt, self.faces[part, k], axis=1) for k in range(3)]
+            area[part], n = _shape(c[1] - c[0], c[2] - c[0])
+            unit[part] = n.T
         return area, unit
 
     def corner_chunks(self) -> Iterator[tuple[slice, np.ndarray, np.ndarray]]:
@@ -203,10 +208,22 @@ def chunks(n: int) -> Iterator[slice]:
 def areas_normals(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Triangles (f, 3, 3) -> (f,) areas and (f, 3) unit normals (zero where degenerate)."""
     t = np.asarray(tri, dtype=np.float64)
-    n = cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
-    length = np.sqrt(np.einsum("ij,ij->i", n, n))
-    unit = np.divide(n, length[:, None], out=np.zeros_like(n), where=length[:, None] > 0)
-    return length / 2.0, unit
+    area, unit = _shape([t[:, 1, a] - t[:, 0, a] for a in range(3)],
+                        [t[:, 2, a] - t[:, 0, a] for a in range(3)])
+    return area, unit.T
+
+
+def _shape(e1, e2) -> tuple[np.ndarray, np.ndarray]:
+    """(k,) areas and (3, k) unit normals (zero where degenerate) of the triangles with
+    edge vectors ``e1`` and ``e2`` (each indexed by coordinate: three (k,) rows)."""
+    n = np.empty((3, len(e1[0])))
+    for k in range(3):  # as cross() does it
+        i, j = (k + 1) % 3, (k + 2) % 3
+        np.multiply(e1[i], e2[j], out=n[k])
+        n[k] -= e1[j] * e2[i]
+    # summed in the order np.einsum summed them here before: the same lengths to the bit
+    length = np.sqrt((n[0] * n[0] + n[2] * n[2]) + n[1] * n[1])
+    return length / 2.0, np.divide(n, length, out=np.zeros_like(n), where=length > 0)
 
 
 # Positions are snapped to multiples of 2^-16 mm (15 nm): exactly representable in
