@@ -3,10 +3,11 @@
 The model's XML is formatted a chunk of rows at a time: each row (a vertex, a
 triangle) is laid out as a fixed-width table of four-byte words, the characters a
 row does not use left NUL and filtered out at the end, so a million numbers cost a
-few array operations instead of a million format calls. lib3mf wrote the same package on one thread in 3.9-4.5 s for the
-flower n = 7 (2.26M triangles), 1.6 s of it zlib at level 1; this takes 1.7-1.8 s,
-0.35 s of it ISA-L's deflate. lib3mf still reads every package back in the tests,
-in strict mode.
+few array operations instead of a million format calls. lib3mf wrote the same
+package on one thread in 3.9-4.5 s for the flower n = 7 (2.26M triangles), 1.6 s of
+it zlib at level 1; this takes 1.07-1.18 s, about 0.3 s of it ISA-L's deflate (with
+a character table and a mask of the characters kept, 1.7-1.8 s). lib3mf still reads
+every package back in the tests, in strict mode.
 """
 
 from __future__ import annotations
