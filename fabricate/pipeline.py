@@ -332,7 +332,8 @@ class _Made:
 
 
 class _Products:
-    """The colours, preview and 3MF of a mesh, made on a thread of their own.
+    """The colours, preview, 3MF, underside analysis and STL of a mesh, made on
+    threads of their own.
 
     Started with the whole as soon as it is placed and its topology counted clean
     (:meth:`start`), they are made while its crossing tests run: those leave part
@@ -346,7 +347,9 @@ class _Products:
     checks, the 3MF was the last of the build's work, on one core (flower n = 7:
     1.3 s). For a smaller mesh the two are made one after the other, the 3MF's model
     first and the picture for its thumbnail last: at once they only added their
-    memory (flower n = 5: +35 MB, to 350-400 MB).
+    memory (flower n = 5: +35 MB, to 350-400 MB). The underside's analysis and the
+    STL follow on the second thread (:meth:`_measure`); the STL is staged in the
+    output folder there, and removed at :meth:`close` unless the build published it.
     """
 
     def __init__(self, spec: Spec, spec_hash: str, seg: Segments, poly: Polygons, png: bool,
