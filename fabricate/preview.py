@@ -67,7 +67,11 @@ def picture(mesh: Mesh, face_rgb: np.ndarray, size: tuple[int, int] = (800, 600)
         facing = np.flatnonzero(turn < 0)
         _draw(px, py, depth, faces[facing], part.start + facing, zbuf, nearest, w * ss, h * ss)
     pixels = np.empty((h * ss, w * ss, 3), dtype=np.uint8)
-    pixels[:] = BACKGROUND
+    # one row filled, then copied down: broadcast from the colour alone, the fill took
+    # 13 ms of the flower n = 5's picture, one row at a time 0.2
+    row = np.empty((w * ss, 3), dtype=np.uint8)
+    row[:] = BACKGROUND
+    pixels[:] = row
     hit = np.flatnonzero(nearest >= 0)
     # shaded only where seen: most faces of a large mesh are hidden or below a pixel
     seen, which = np.unique(nearest[hit], return_inverse=True)
@@ -107,7 +111,8 @@ def _draw(px: np.ndarray, py: np.ndarray, depth: np.ndarray, faces: np.ndarray,
     # only faces across a row of pixel centres go on (on a small picture of a large
     # mesh, most lie between two)
     across = np.flatnonzero(bottom >= top)
-    faces, ids, y, top, bottom = faces[across], ids[across], y[across], top[across], bottom[across]
+    faces, y = np.take(faces, across, axis=0), np.take(y, across, axis=0)
+    ids, top, bottom = ids[across], top[across], bottom[across]
     x, z = px[faces], depth[faces]
     ex1, ey1 = x[:, 1] - x[:, 0], y[:, 1] - y[:, 0]
     ex2, ey2 = x[:, 2] - x[:, 0], y[:, 2] - y[:, 0]
