@@ -294,12 +294,9 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         if out_dir is not None:
             with stage("export"):
                 with export.Publication() as files:
-                    for out in _files(spec, out_dir, made.stl,
-                                      made.png if preview_png else None, made.threemf):
-                        if isinstance(out, export.Staged):
-                            files.adopt(out)
-                        else:
-                            files.add(*out)
+                    for staged in _files(spec, out_dir, made.stl,
+                                         made.png if preview_png else None, made.threemf):
+                        files.adopt(staged)
                 outputs += files.paths
         png = None
         if preview_png:
@@ -348,7 +345,7 @@ class _Products:
     1.3 s). For a smaller mesh the two are made one after the other, the 3MF's model
     first and the picture for its thumbnail last: at once they only added their
     memory (flower n = 5: +35 MB, to 350-400 MB). The underside's analysis and the
-    STL follow on the second thread (:meth:`_measure`); the STL is staged in the
+    STL come first on the second thread (:meth:`_measure`); the STL is staged in the
     output folder there, and removed at :meth:`close` unless the build published it.
     """
 
@@ -371,6 +368,10 @@ class _Products:
         self._mesh = mesh
         self._made = made = None if mesh is None else _Made(*(Future() for _ in range(5)))
         if mesh is not None:
+            # the underside and STL first on the drawing thread: they need no colours,
+            # and the STL written early is freed early (flower n = 7: peaks 788-885 ->
+            # 721-797 MB, the time the same)
+            self._drawing.submit(self._measure, mesh, made)
             self._pool.submit(self._make, mesh, plate_owner, parts, made, after)
 
     def of(self, mesh: Mesh, plate_owner: np.ndarray,
@@ -392,8 +393,7 @@ class _Products:
     def _make(self, mesh: Mesh, plate_owner: np.ndarray,
               parts: list[tuple[int, Mesh]] | None, made: _Made, after: bool) -> None:
         spec = self._spec
-        # the futures set on this thread
-        mine = [made.colours, made.png, made.threemf, made.underside, made.stl]
+        mine = [made.colours, made.png, made.threemf]  # the futures set on this thread
         try:
             if self._mesh is not mesh:
                 return
@@ -413,10 +413,6 @@ class _Products:
                 shrunk: Future = Future()
                 self._drawing.submit(self._draw, mesh, rgb, made.png, shrunk)
                 thumb = shrunk.result
-            # on the drawing thread, after the picture where that is drawn there (the
-            # 3MF waits for its thumbnail)
-            self._drawing.submit(self._measure, mesh, made)
-            del mine[-2:]  # made.underside and made.stl are set there
             if not beside and self._png and self._threemf:
                 # the 3MF's model first, then the picture, for its thumbnail (shrunk
                 # from the picture itself, not from its PNG) and the preview, whose
@@ -482,17 +478,17 @@ class _Products:
 
 
 def _files(spec: Spec, out_dir: Path, stl: Future, png: Future | None,
-           threemf: Future) -> Iterator[export.Staged | tuple[Path, bytes]]:
-    """Every output file: the STL staged already on its thread; the others' paths
-    and bytes, each written (by the caller) as soon as it is made, while the next
-    may still be made on its thread."""
+           threemf: Future) -> Iterator[export.Staged]:
+    """Every output file staged under its temporary name: the STL already on its
+    thread, the others here, each as soon as it is made, while the next may still be
+    made on its thread."""
     if "stl" in spec.formats:
         yield stl.result()
     if "3mf" in spec.formats:
-        yield out_dir / f"{spec.name}.3mf", threemf.result()
+        yield export.stage(out_dir / f"{spec.name}.3mf", [threemf.result()])
     drawn = png.result() if png is not None else None
     if drawn is not None:
-        yield out_dir / f"{spec.name}.png", drawn
+        yield export.stage(out_dir / f"{spec.name}.png", [drawn])
 
 
 def _threemf(spec: Spec, mesh: Mesh, tri_color: np.ndarray, palette: list[tuple[int, int, int]],

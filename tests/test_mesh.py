@@ -262,3 +262,18 @@ def test_each_vertex_is_welded_to_the_first_at_its_position(monkeypatch, collide
     seen: dict = {}
     expect = [seen.setdefault(p.tobytes(), i) for i, p in enumerate(v)]
     assert first.tolist() == expect
+
+
+def test_face_areas_and_normals_are_trimesh_s(monkeypatch):
+    # an implementation other than ours: trimesh's face areas and normals, a chunk of
+    # faces at a time, and a degenerate face's normal zero
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=5.0)
+    v = np.asarray(ball.vertices, np.float64)
+    f = np.vstack([np.asarray(ball.faces, np.int64), [[0, 0, 1]]])
+    monkeypatch.setattr(mesh_module, "CHUNK", 97)
+    area, unit = mesh_module.Mesh(v, f, np.full(len(f), -1, np.int64)).areas_normals()
+    np.testing.assert_allclose(area[:-1], ball.area_faces, rtol=1e-12)
+    np.testing.assert_allclose(unit[:-1], ball.face_normals, atol=1e-12)
+    assert area[-1] == 0.0 and (unit[-1] == 0.0).all()
+    t_area, t_unit = mesh_module.areas_normals(np.take(v, f, axis=0))  # of corners: the same
+    assert np.array_equal(t_area, area) and np.array_equal(t_unit, unit)
