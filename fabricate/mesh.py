@@ -11,6 +11,7 @@ import numpy as np
 
 from .errors import GeometryError
 from .segments import Segments, rotation_z
+from .threads import two_at_a_time
 
 
 @dataclass(frozen=True)
@@ -515,10 +516,9 @@ def _first_equal(verts: np.ndarray) -> np.ndarray:
     del bits
     high = key >= np.uint64(1 << 63)
     first = np.empty(len(key), dtype=np.int64)
-    with ThreadPoolExecutor(2) as pool:
-        for at, firsts in pool.map(lambda at: (at, _firsts(key[at], at)),
-                                   (np.flatnonzero(~high), np.flatnonzero(high))):
-            first[at] = firsts
+    for at, firsts in two_at_a_time(lambda at: (at, _firsts(key[at], at)),
+                                    [np.flatnonzero(~high), np.flatnonzero(high)]):
+        first[at] = firsts
     if not np.array_equal(verts[first], verts):  # a hash collision: group exactly
         _, index, inverse = np.unique(verts, axis=0, return_index=True, return_inverse=True)
         first = index[inverse.reshape(-1)].astype(np.int64)

@@ -20,7 +20,6 @@ the cost follow the printable detail rather than the string length.
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,6 +27,7 @@ from scipy.spatial import cKDTree
 
 from .segments import Segments
 from .solids import facet_depth, sides_for, triangle_count
+from .threads import two_at_a_time
 
 # Directions closer than this (radians) and lines closer than this (mm) are the same line.
 _ANGLE_EPS = 1e-9
@@ -234,7 +234,7 @@ def overlap_counts(seg: Segments, kept: list[np.ndarray], sample: int = OVERLAP_
             found.append(a[close] * len(seg) + b[close])
         return _distinct(np.concatenate(found))
 
-    keys = _map(close_pairs, queries)
+    keys = two_at_a_time(close_pairs, queries)
     key = _distinct(np.concatenate(keys)) if keys else np.zeros(0, np.int64)
     a, b = key // len(seg), key % len(seg)
     scale = len(cand) / len(chosen) / 2.0
@@ -295,7 +295,9 @@ def _containers(seg: Segments, rank: np.ndarray,
         near = cKDTree(ends[part]).sparse_distance_matrix(points, reach, output_type="ndarray")
         return _distinct((part[near["i"]] % n) * n + owner[near["j"]])
 
-    pair = _distinct(np.concatenate(_map(pairs, chunks)))
+    # two chunks at a time (the reduction ran on one core while the other waited: flower
+    # n = 7 0.51-0.53 -> 0.38-0.42 s)
+    pair = _distinct(np.concatenate(two_at_a_time(pairs, chunks)))
     i, j = pair // n, pair % n
     del pair
     ok = (i != j) & (rank[j] < rank[i])
@@ -321,16 +323,6 @@ QUERY_CHUNK = 1 << 14
 PAIR_CHUNK = 1 << 18
 # Axis points from which overlap_counts queries its sample in two halves.
 PARALLEL_POINTS = 1 << 15
-
-
-def _map(work, items: list) -> list:
-    """[work(item) for item in items], two at a time where there are several: scipy's
-    KD-tree queries and numpy's sorts let go of the GIL, and the reduction ran on one
-    core while the other waited (flower n = 7: 0.51-0.53 -> 0.38-0.42 s)."""
-    if len(items) < 2:
-        return [work(item) for item in items]
-    with ThreadPoolExecutor(2) as pool:
-        return list(pool.map(work, items))
 
 
 def _distinct(keys: np.ndarray) -> np.ndarray:
