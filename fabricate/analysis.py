@@ -6,8 +6,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
+from .kdtree import cKDTree
 from .mesh import Mesh
 
 # A face this close to z = 0 lies on the bed.

@@ -380,7 +380,7 @@ def _span(coord: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 def meeting_boxes(mesh: Mesh, faces: np.ndarray) -> np.ndarray:
     """(r,) int64 sorted indices of ``faces`` and every face whose bounding box meets theirs."""
     from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
+    from .kdtree import cKDTree
 
     if not len(faces):
         return np.zeros(0, dtype=np.int64)

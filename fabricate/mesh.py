@@ -152,7 +152,7 @@ def _stand_for(built: np.ndarray, motion: np.ndarray, sources: Sources, copies: 
 def _targets(sources: Sources, copies: int, placement: tuple[np.ndarray, np.ndarray] | None):
     """The KD-tree of the kept capsules' end points (6-vectors) where each section's
     copy lies, moved by ``placement`` (see :func:`_stand_for`): made once."""
-    from scipy.spatial import cKDTree
+    from .kdtree import cKDTree
 
     kept = sources.kept
     key = (copies, None if placement is None else placement[0].tobytes() + placement[1].tobytes())
@@ -567,7 +567,7 @@ def collapse_near(mesh: Mesh, faces: np.ndarray, radius: float) -> tuple[Mesh, n
     Returns the mended mesh and (s,) int64 indices in it of the faces that moved or
     were among ``faces`` (what :func:`checks.measure`'s ``near`` needs).
     """
-    from scipy.spatial import cKDTree
+    from .kdtree import cKDTree
 
     f = mesh.faces
     faces = np.asarray(faces, dtype=np.int64)

@@ -23,8 +23,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
+from .kdtree import cKDTree
 from .segments import Segments
 from .solids import facet_depth, sides_for, triangle_count
 from .threads import two_at_a_time

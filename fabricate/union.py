@@ -211,7 +211,7 @@ def core_radius(seg: Segments, copies: int) -> float:
     the symmetry, what holds between the first copy and the others holds between
     any two.
     """
-    from scipy.spatial import cKDTree
+    from .kdtree import cKDTree
 
     if copies < 2 or not len(seg):
         return 0.0

@@ -1,0 +1,39 @@
+import subprocess
+import sys
+
+import numpy as np
+
+
+def _run(code: str) -> str:
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    return r.stdout.strip()
+
+
+def test_a_build_imports_the_tree_without_scipy_spatial_and_keeps_one_class():
+    out = _run(
+        "import sys\n"
+        "import fabricate.cli, fabricate.pipeline\n"
+        "from fabricate.kdtree import cKDTree\n"
+        "print('scipy.spatial' in sys.modules, 'scipy.linalg' in sys.modules)\n"
+        "import scipy.spatial\n"
+        "print(scipy.spatial.cKDTree is cKDTree)\n")
+    assert out.split() == ["False", "False", "True"]
+
+
+def test_where_scipy_spatial_is_imported_first_it_is_the_public_class():
+    out = _run(
+        "import scipy.spatial\n"
+        "from fabricate.kdtree import cKDTree\n"
+        "print(cKDTree is scipy.spatial.cKDTree)\n")
+    assert out == "True"
+
+
+def test_the_tree_answers_as_a_brute_force_search_does():
+    from fabricate.kdtree import cKDTree
+
+    pts = np.random.default_rng(3).random((300, 3))
+    pairs = cKDTree(pts).query_pairs(0.1, output_type="ndarray")
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=2)
+    i, j = np.nonzero(np.triu(d <= 0.1, k=1))
+    assert sorted(map(tuple, pairs.tolist())) == sorted(zip(i.tolist(), j.tolist()))
