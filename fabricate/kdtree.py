@@ -29,13 +29,13 @@ def _load() -> type:
             if path.is_file():
                 loader = importlib.machinery.ExtensionFileLoader(MODULE, str(path))
                 spec = importlib.util.spec_from_file_location(MODULE, path, loader=loader)
-                module = importlib.util.module_from_spec(spec)
-                sys.modules[MODULE] = module
                 try:
+                    module = importlib.util.module_from_spec(spec)
+                    sys.modules[MODULE] = module
                     loader.exec_module(module)
                     return module.cKDTree
-                except (ImportError, AttributeError):
-                    del sys.modules[MODULE]
+                except Exception:  # whatever went wrong, the public import decides
+                    sys.modules.pop(MODULE, None)
                 break
     from scipy.spatial import cKDTree
 

@@ -37,3 +37,12 @@ def test_the_tree_answers_as_a_brute_force_search_does():
     d = np.linalg.norm(pts[:, None] - pts[None], axis=2)
     i, j = np.nonzero(np.triu(d <= 0.1, k=1))
     assert sorted(map(tuple, pairs.tolist())) == sorted(zip(i.tolist(), j.tolist()))
+
+
+def test_where_scipy_keeps_the_module_elsewhere_it_is_the_public_import():
+    out = _run(
+        "import sys, importlib.machinery\n"
+        "importlib.machinery.EXTENSION_SUFFIXES[:] = ['.not-there']\n"
+        "from fabricate.kdtree import cKDTree\n"
+        "print('scipy.spatial' in sys.modules, cKDTree.__module__)\n")
+    assert out.split() == ["True", "scipy.spatial._ckdtree"]
