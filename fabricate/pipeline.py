@@ -314,11 +314,6 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         heap.release()  # what the build kept for reuse (see heap.keep_freed)
 
 
-# Faces from which a mesh's preview is drawn beside its 3MF also while it is checked
-# (see _Products).
-SIDE_BY_SIDE = 1_000_000
-
-
 @dataclass(frozen=True)
 class _Made:
     colours: Future  # (tri_color (f,) int64, colour keys (k,) int64, palette [(r, g, b)])
@@ -338,15 +333,13 @@ class _Products:
     (flower n = 6, when lib3mf wrote the 3MF: 0.7 s of preview and 2.7 s of 3MF,
     otherwise after the checks). :meth:`of` gives those of the mesh built, starting
     them again where mending or a re-roll changed the mesh; work for a mesh left
-    behind stops at its next step. After the checks, or for a large mesh, the
-    preview is drawn on a second thread, beside the 3MF's model, whose thumbnail is
-    shrunk from it as the package's last entry: made one after the other beside the
-    checks, the 3MF was the last of the build's work, on one core (flower n = 7:
-    1.3 s). For a smaller mesh the two are made one after the other, the 3MF's model
-    first and the picture for its thumbnail last: at once they only added their
-    memory (flower n = 5: +35 MB, to 350-400 MB). The underside's analysis and the
-    STL come first on the second thread (:meth:`_measure`); the STL is staged in the
-    output folder there, and removed at :meth:`close` unless the build published it.
+    behind stops at its next step. The preview is drawn on a second thread, beside
+    the 3MF's model, whose thumbnail is shrunk from it as the package's last entry:
+    made one after the other beside the checks, the 3MF was the last of the build's
+    work, on one core (flower n = 7: 1.3 s; n = 5, the picture last: 0.2 s). The
+    underside's analysis and the STL come first on the second thread
+    (:meth:`_measure`); the STL is staged in the output folder there, and removed at
+    :meth:`close` unless the build published it.
     """
 
     def __init__(self, spec: Spec, spec_hash: str, seg: Segments, poly: Polygons, png: bool,
@@ -361,10 +354,9 @@ class _Products:
         self._made: _Made | None = None
 
     def start(self, mesh: Mesh | None, plate_owner: np.ndarray,
-              parts: list[tuple[int, Mesh]] | None = None, after: bool = False) -> None:
+              parts: list[tuple[int, Mesh]] | None = None) -> None:
         """Make the products of ``mesh`` (``plate_owner``: see solids.plates; ``parts``:
-        the multi-material 3MF's, or None; ``after``: the checks are done); None: stop
-        making those started last."""
+        the multi-material 3MF's, or None); None: stop making those started last."""
         self._mesh = mesh
         self._made = made = None if mesh is None else _Made(*(Future() for _ in range(5)))
         if mesh is not None:
@@ -372,13 +364,13 @@ class _Products:
             # and the STL written early is freed early (flower n = 7: peaks 788-885 ->
             # 721-797 MB, the time the same)
             self._drawing.submit(self._measure, mesh, made)
-            self._pool.submit(self._make, mesh, plate_owner, parts, made, after)
+            self._pool.submit(self._make, mesh, plate_owner, parts, made)
 
     def of(self, mesh: Mesh, plate_owner: np.ndarray,
            parts: list[tuple[int, Mesh]] | None = None) -> _Made:
         """The products of ``mesh``: those made ahead if they are its, else started now."""
         if self._mesh is not mesh or self._made is None:
-            self.start(mesh, plate_owner, parts, after=True)
+            self.start(mesh, plate_owner, parts)
         assert self._made is not None
         return self._made
 
@@ -391,7 +383,7 @@ class _Products:
             staged.discard()
 
     def _make(self, mesh: Mesh, plate_owner: np.ndarray,
-              parts: list[tuple[int, Mesh]] | None, made: _Made, after: bool) -> None:
+              parts: list[tuple[int, Mesh]] | None, made: _Made) -> None:
         spec = self._spec
         mine = [made.colours, made.png, made.threemf]  # the futures set on this thread
         try:
@@ -406,31 +398,22 @@ class _Products:
                 return
             rgb = np.asarray(palette, dtype=np.uint8)[tri_color]
             thumb: Callable[[], bytes] | None = None
-            drawn: list = []  # the picture, where it is drawn for the thumbnail here
-            beside = self._png and self._threemf and (after or len(mesh.faces) >= SIDE_BY_SIDE)
-            if beside:
+            if self._png and self._threemf:
+                # drawn beside the 3MF's model at every size: for smaller meshes the
+                # two had been made one after the other, the picture last, alone on
+                # a core at the build's end (flower n = 5: 2.456 -> 2.411 s and peaks
+                # 326-361 -> 308-338 MB, 10 rounds; measured before the STL and the
+                # underside went to the drawing thread, it gained nothing)
                 mine.remove(made.png)
                 shrunk: Future = Future()
                 self._drawing.submit(self._draw, mesh, rgb, made.png, shrunk)
                 thumb = shrunk.result
-            if not beside and self._png and self._threemf:
-                # the 3MF's model first, then the picture, for its thumbnail (shrunk
-                # from the picture itself, not from its PNG) and the preview, whose
-                # PNG is made while the 3MF is written: the picture is the shorter of
-                # the two to end the build with (flower n = 5: 0.3 s against 0.5)
-                def small() -> bytes:
-                    drawn.append(preview.picture(mesh, rgb))
-                    return preview.thumbnail(drawn[0])
-
-                thumb = small
-            elif not beside:
+            else:
                 made.png.set_result(preview.render(mesh, rgb) if self._png else None)
             if self._mesh is not mesh:
                 return
             made.threemf.set_result(_threemf(spec, mesh, tri_color, palette, parts, thumb,
                                              self._hash) if self._threemf else None)
-            if drawn:
-                made.png.set_result(preview.png(drawn[0]))
         except BaseException as e:  # raised where the build asks for the product
             for f in mine:
                 if not f.done():
