@@ -14,6 +14,10 @@ import pymeshlab
 from .errors import GeometryError
 from .mesh import Mesh, compact, cross, row_max, row_min
 
+# Faces a measure need not test for crossings, and the face each is the image of
+# (see :func:`measure`, symmetry.covered): two (k,) int64 arrays.
+Skip = tuple[np.ndarray, np.ndarray]
+
 
 @dataclass(frozen=True)
 class Verification:
@@ -78,7 +82,7 @@ class Verification:
 def measure(mesh: Mesh, near: np.ndarray | None = None,
             then: Callable[[Topology], object] | None = None,
             crossed: Callable[[], object] | None = None,
-            skip: np.ndarray | Callable[[], np.ndarray] | None = None) -> Verification:
+            skip: Skip | Callable[[], Skip] | None = None) -> Verification:
     """Measure the topology, self-intersections and volume of ``mesh``.
 
     near : (k,) int64 face indices, optional
@@ -92,12 +96,11 @@ def measure(mesh: Mesh, near: np.ndarray | None = None,
         the topology's (the build's peak).
     crossed : called as soon as a crossing is found (once or more), while the
         tests go on: work started by ``then`` may stop there.
-    skip : (k,) int64 face indices, or a function giving them, optional (without ``near``)
-        Faces not tested for self-intersections: the caller knows each can cross
-        only where faces that are tested cross (symmetry.covered). Where any are
-        found, every face is tested, so that all the crossing faces are reported.
-        A function is called once the topology is being counted, so that the two
-        share the cores.
+    skip : ((k,) int64, (k,) int64), or a function giving them, optional (without ``near``)
+        Faces not tested for self-intersections, and for each a tested face that
+        crosses another exactly where it does (symmetry.covered): a skipped face is
+        reported where that one is. A function is called once the topology is being
+        counted, so that the two share the cores.
     """
     if len(mesh.faces) == 0:
         return Verification(0, 0, 0, 0, 0, 0, 0.0, 0, 0, ())
@@ -110,7 +113,7 @@ def measure(mesh: Mesh, near: np.ndarray | None = None,
         closed = topo.boundary_edges == 0 and topo.non_manifold_edges == 0
         return topo, enclosed_volume(mesh) if closed else float("nan")
 
-    def skipped() -> np.ndarray | None:
+    def skipped() -> Skip | None:
         return skip() if callable(skip) else skip
 
     if len(mesh.faces) < PARALLEL_FACES or _workers() < 2:
@@ -291,16 +294,17 @@ def _workers() -> int:
 
 def _crossing(mesh: Mesh, near: np.ndarray | None, pool: ThreadPoolExecutor | None,
               crossed: Callable[[], object] | None = None,
-              skip: np.ndarray | None = None) -> np.ndarray:
+              skip: Skip | None = None) -> np.ndarray:
     """(c,) int64 sorted faces that cross another (all faces, or ``near``'s region),
     tested in boxes on ``pool``'s threads (None: in one piece here); ``crossed()`` as
     soon as any are found. ``skip``: see :func:`measure`."""
     tested = np.arange(len(mesh.faces))
+    skipped, image = skip if skip is not None and near is None else (tested[:0], tested[:0])
     if near is not None:
         groups: Iterable[np.ndarray] = [meeting_boxes(mesh, np.asarray(near, dtype=np.int64))]
     else:
-        if skip is not None and len(skip):
-            tested = np.setdiff1d(tested, skip, assume_unique=True)
+        if len(skipped):
+            tested = np.setdiff1d(tested, skipped, assume_unique=True)
         # pymeshlab lets go of the GIL, so boxes are tested in parallel
         groups = [tested] if pool is None else _boxes(mesh, tested,
                                                       BOXES_PER_WORKER * _workers())
@@ -321,8 +325,11 @@ def _crossing(mesh: Mesh, near: np.ndarray | None, pool: ThreadPoolExecutor | No
         if len(faces) and crossed is not None:
             crossed()
     out = np.unique(np.concatenate(found))
-    if len(out) and near is None and len(tested) < len(mesh.faces):
-        return _crossing(mesh, None, pool)  # the skipped faces' crossings too
+    if len(out) and len(skipped):
+        # the skipped faces that cross: those whose images do (testing every face
+        # instead, the flower n = 5 at 0.1 mm, which has 4 folds to mend, was
+        # measured in 2.3 s, not 0.8)
+        out = np.union1d(out, skipped[np.isin(image, out)])
     return out
 
 

@@ -783,7 +783,7 @@ def _placed(one, copies: int, radius: float, cut: float | None, tol: Tolerances,
     held = [piece]
     del piece
 
-    def skip(placed: Mesh = mesh) -> np.ndarray:
+    def skip(placed: Mesh = mesh) -> checks.Skip:
         # called once, by the first measure, while the topology is counted (flower
         # n = 7: 0.2 s a core was idle for); the pieces are let go then
         return symmetry.covered(placed, held.pop(), copies, centre, clear)
@@ -798,7 +798,7 @@ def _placed(one, copies: int, radius: float, cut: float | None, tol: Tolerances,
 
 def _mend(mesh: Mesh, tol: Tolerances,
           ahead: Callable[[Mesh | None], None] | None = None,
-          skip: np.ndarray | Callable[[], np.ndarray] | None = None
+          skip: checks.Skip | Callable[[], checks.Skip] | None = None
           ) -> tuple[Mesh, checks.Verification, int]:
     """Measure ``mesh`` and mend what rounding to the grid left (fins, pinches, folds)
     in place, far cheaper than another union: vertices merged within MEND_RADII,
@@ -807,7 +807,8 @@ def _mend(mesh: Mesh, tol: Tolerances,
     while it is measured, once its topology is counted and found clean, and with
     None as soon as it is known to need mending (a crossing found, or any defect
     once measured): it will not be the mesh returned. ``skip``: faces the first
-    measure need not test for crossings, or a function giving them (checks.measure)."""
+    measure need not test for crossings and their images, or a function giving
+    them (checks.measure)."""
     seen = threading.Event()  # a crossing, perhaps before the topology is counted
 
     def counted(topo: checks.Topology) -> None:

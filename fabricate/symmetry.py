@@ -34,10 +34,10 @@ def turn_step(copies: int) -> int:
 
 
 def covered(mesh: Mesh, piece: np.ndarray, copies: int, centre: np.ndarray,
-             clear: float) -> np.ndarray:
-    """(k,) int64 sorted faces whose self-intersection test the other faces' covers:
-    each crosses a face only where their exact images among the others cross (see
-    the module's docstring).
+             clear: float) -> tuple[np.ndarray, np.ndarray]:
+    """(k,) int64 sorted faces whose self-intersection test the other faces' covers,
+    and (k,) int64 for each the face it is the exact image of among those: a face
+    crosses another exactly where its image does (see the module's docstring).
 
     piece : (f,) int64
         Each face's piece as mesh.from_pieces numbers them: -1 the core, k the outer
@@ -49,22 +49,32 @@ def covered(mesh: Mesh, piece: np.ndarray, copies: int, centre: np.ndarray,
     clear : float
         A distance from the axis (mm) beyond which no face of the core reaches.
     """
+    none = np.zeros(0, dtype=np.int64)
     step = turn_step(copies)
     if not step:
-        return np.zeros(0, dtype=np.int64)
+        return none, none
     c = np.asarray(centre, dtype=np.float64)
     turns = copies // step
-    skipped = []
+    skipped, images = [], []
     for first in range(step):  # each representative part, gathered once for its images
-        theirs = _corners(mesh, np.flatnonzero(piece == first))
+        faces = np.flatnonzero(piece == first)
+        theirs = _corners(mesh, faces)
         for j in range(1, turns):
             mine = np.flatnonzero(piece == first + j * step)
             if not len(mine) or len(mine) != len(theirs):
                 continue
             corners = _corners(mesh, mine)
             if np.array_equal(corners, _turned(theirs, c, j * 360 // turns)):
-                skipped.append(mine[_beyond(corners, c, clear)])
-    return np.sort(np.concatenate(skipped)) if skipped else np.zeros(0, dtype=np.int64)
+                # the parts' faces come in the same order: the face at the same place
+                # of the representative part is the image
+                far = _beyond(corners, c, clear)
+                skipped.append(mine[far])
+                images.append(faces[far])
+    if not skipped:
+        return none, none
+    out, of = np.concatenate(skipped), np.concatenate(images)
+    order = np.argsort(out)
+    return out[order], of[order]
 
 
 def _beyond(corners: np.ndarray, centre: np.ndarray, clear: float) -> np.ndarray:
