@@ -806,7 +806,8 @@ def _mend(mesh: Mesh, tol: Tolerances,
     its verification and how many defects went. ``ahead`` is called with ``mesh``
     while it is measured, once its topology is counted and found clean, and with
     None as soon as it is known to need mending (a crossing found, or any defect
-    once measured): it will not be the mesh returned. ``skip``: faces the first
+    once measured): it will not be the mesh returned; then with each mended mesh
+    while it is measured, and None if it is not clean. ``skip``: faces the first
     measure need not test for crossings and their images, or a function giving
     them (checks.measure)."""
     seen = threading.Event()  # a crossing, perhaps before the topology is counted
@@ -832,7 +833,11 @@ def _mend(mesh: Mesh, tol: Tolerances,
         m, suspect = collapse_near(mesh, np.asarray(v.bad_faces), share * tol.chord_error)
         if m is mesh:  # nothing that close
             continue
+        if ahead is not None:  # most often the one built: made while it is measured
+            ahead(m)
         mv = checks.measure(m, near=suspect)
+        if ahead is not None and not mv.clean:
+            ahead(None)
         if mv.boundary_edges or mv.defects >= v.defects:
             continue
         mended += v.defects - mv.defects

@@ -228,3 +228,36 @@ def test_products_made_ahead_are_those_of_the_mesh_built(tmp_path, monkeypatch):
     assert obj.GetTriangleCount() == len(built.mesh.faces)
     for k in (0, 1, len(built.mesh.faces) - 1):
         assert list(obj.GetTriangle(k).Indices) == built.mesh.faces[k].tolist()
+
+
+def test_products_of_a_mended_whole_are_made_while_it_is_measured(tmp_path, monkeypatch):
+    # The paper's flower at n = 5 and 0.1 mm leaves 4 folds to mend (bench/tolerance.py):
+    # the whole's products are not made or are stopped at the first crossing (whichever
+    # its topology or the crossing comes first), and those of the mended mesh, started
+    # while it is measured, are the ones written, not started again.
+    from test_export import read_3mf_strict
+
+    events = []
+    start, measure = pipeline._Products.start, pipeline.checks.measure
+
+    def starting(self, mesh, *args, **kwargs):
+        events.append(("start", mesh))
+        return start(self, mesh, *args, **kwargs)
+
+    def measuring(mesh, *args, **kwargs):
+        v = measure(mesh, *args, **kwargs)
+        events.append(("measured", mesh))
+        return v
+
+    monkeypatch.setattr(pipeline._Products, "start", starting)
+    monkeypatch.setattr(pipeline.checks, "measure", measuring)
+    s = spec.loads('name = "f"\n' + paper_flower(5, 75.0, 0.4, copies=6))
+    built = pipeline.build(s, profiles.with_tolerance(MK4, 0.1), tmp_path)
+    assert built.report["defects_mended"] > 0 and built.report["self_intersecting_faces"] == 0
+    mine = [what for what, m in events if m is built.mesh]
+    assert mine == ["start", "measured"]  # started once, before its measure ended
+    assert events[-1][0] == "measured" and sum(w == "measured" for w, _ in events) == 2
+    model, warnings = read_3mf_strict((tmp_path / "f.3mf").read_bytes(), tmp_path)
+    objs = model.GetMeshObjects()
+    assert objs.MoveNext() and warnings == []
+    assert objs.GetCurrentMeshObject().GetTriangleCount() == len(built.mesh.faces)
