@@ -13,7 +13,8 @@ A face of an outer part farther from the axis than the cut's radius
 (union.cut_radius), which no face of the core reaches past, can meet only faces
 of its own part, as the outer parts of different copies lie MEET_MARGIN apart
 (union.core_radius): it need not be tested, as long as the faces of its image
-are.
+are, and it crosses another exactly where its image does (the image, as far from
+the axis, can meet only faces of its own part too).
 """
 
 from __future__ import annotations
