@@ -210,7 +210,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
     # as soon as it is placed: while its checks run (see _Products)
     spec_hash = hashlib.sha256(spec.source.encode("utf-8")).hexdigest()
     products = _Products(spec, spec_hash, reduced, poly, preview_png,
-                         out_dir is not None and "3mf" in spec.formats,
+                         out_dir if "3mf" in spec.formats else None,
                          out_dir if "stl" in spec.formats else None,
                          (profile.max_overhang, profile.nozzle_diameter))
     try:
@@ -318,7 +318,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
 class _Made:
     colours: Future  # (tri_color (f,) int64, colour keys (k,) int64, palette [(r, g, b)])
     png: Future  # bytes, or None without a preview
-    threemf: Future  # bytearray, or None without a 3MF
+    threemf: Future  # export.Staged: the 3MF written under a temporary name; or None
     underside: Future  # (analysis.Overhang, bed contact mm²): see analysis.underside
     stl: Future  # export.Staged: the STL written under a temporary name; or None
 
@@ -338,17 +338,20 @@ class _Products:
     made one after the other beside the checks, the 3MF was the last of the build's
     work, on one core (flower n = 7: 1.3 s; n = 5, the picture last: 0.2 s). The
     underside's analysis and the STL come first on the second thread
-    (:meth:`_measure`); the STL is staged in the output folder there, and removed at
-    :meth:`close` unless the build published it.
+    (:meth:`_measure`). The STL and the 3MF are staged in the output folder on their
+    threads, and removed at :meth:`close` unless the build published them (written at
+    the end, the flower n = 7's 3MF took 0.085 s of it).
     """
 
     def __init__(self, spec: Spec, spec_hash: str, seg: Segments, poly: Polygons, png: bool,
-                 threemf: bool, stl: Path | None, underside: tuple[float, float]) -> None:
+                 threemf: Path | None, stl: Path | None,
+                 underside: tuple[float, float]) -> None:
         self._pool, self._spec, self._hash = ThreadPoolExecutor(1), spec, spec_hash
         self._drawing = ThreadPoolExecutor(1)
-        self._seg, self._poly, self._png, self._threemf = seg, poly, png, threemf
-        # the folder the STL is written into (None: no STL); (max overhang °, near bed mm)
-        self._stl, self._underside = stl, underside
+        self._seg, self._poly, self._png = seg, poly, png
+        # the folders the 3MF and the STL are written into (None: none);
+        # (max overhang °, near bed mm)
+        self._threemf, self._stl, self._underside = threemf, stl, underside
         self._staged: list[export.Staged] = []  # removed at close unless published
         self._mesh: Mesh | None = None
         self._made: _Made | None = None
@@ -398,7 +401,7 @@ class _Products:
                 return
             rgb = np.asarray(palette, dtype=np.uint8)[tri_color]
             thumb: Callable[[], bytes] | None = None
-            if self._png and self._threemf:
+            if self._png and self._threemf is not None:
                 # drawn beside the 3MF's model at every size: for smaller meshes the
                 # two had been made one after the other, the picture last, alone on
                 # a core at the build's end (flower n = 5: 2.456 -> 2.411 s and peaks
@@ -412,8 +415,12 @@ class _Products:
                 made.png.set_result(preview.render(mesh, rgb) if self._png else None)
             if self._mesh is not mesh:
                 return
-            made.threemf.set_result(_threemf(spec, mesh, tri_color, palette, parts, thumb,
-                                             self._hash) if self._threemf else None)
+            staged = None
+            if self._threemf is not None:
+                staged = export.stage(self._threemf / f"{spec.name}.3mf", [_threemf(
+                    spec, mesh, tri_color, palette, parts, thumb, self._hash)])
+                self._staged.append(staged)
+            made.threemf.set_result(staged)
         except BaseException as e:  # raised where the build asks for the product
             for f in mine:
                 if not f.done():
@@ -462,13 +469,12 @@ class _Products:
 
 def _files(spec: Spec, out_dir: Path, stl: Future, png: Future | None,
            threemf: Future) -> Iterator[export.Staged]:
-    """Every output file staged under its temporary name: the STL already on its
-    thread, the others here, each as soon as it is made, while the next may still be
-    made on its thread."""
+    """Every output file staged under its temporary name: the STL and the 3MF already
+    on their threads, the preview here, as soon as it is made."""
     if "stl" in spec.formats:
         yield stl.result()
     if "3mf" in spec.formats:
-        yield export.stage(out_dir / f"{spec.name}.3mf", [threemf.result()])
+        yield threemf.result()
     drawn = png.result() if png is not None else None
     if drawn is not None:
         yield export.stage(out_dir / f"{spec.name}.png", [drawn])

@@ -76,6 +76,31 @@ def test_failure_inside_the_writer_keeps_earlier_outputs(tmp_path, monkeypatch):
     assert [x.path.name for x in staged] == ["w.stl"]
 
 
+def test_failure_writing_the_last_output_removes_those_staged_on_their_threads(tmp_path,
+                                                                               monkeypatch):
+    p = write_spec(tmp_path, 'name = "w"\n' + MINIMAL)
+    s = spec.load(p)
+    first = pipeline.build(s, MK4, tmp_path / "o")
+    before = {q.name: q.read_bytes() for q in first.outputs}
+    from fabricate import export
+
+    staged = []
+    real_stage = export.stage
+
+    def stage(path, chunks):
+        if path.suffix == ".png":
+            raise OSError("disk full")
+        staged.append(real_stage(path, chunks))
+        return staged[-1]
+
+    monkeypatch.setattr(export, "stage", stage)
+    with pytest.raises(OSError):
+        pipeline.build(s.with_iterations(2), MK4, tmp_path / "o")
+    after = {q.name: q.read_bytes() for q in (tmp_path / "o").iterdir()}
+    assert after == before  # the STL and 3MF staged on their threads are gone too
+    assert sorted(x.path.name for x in staged) == ["w.3mf", "w.stl"]
+
+
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_killed_build_leaves_no_partial_files(tmp_path, sig):
     out = tmp_path / "o"
