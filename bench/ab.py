@@ -10,9 +10,11 @@ working tree). Every round builds SPEC once at each revision, each a fresh
 ``fabricate build`` process with that revision first on PYTHONPATH, the order turned
 round every other round, so the host's drift falls on all of them alike. Prints each
 run's wall time and peak memory (VmHWM, read by bench/peak.py), then each
-revision's mean, median and range. On this project's machine the same build's time
-drifts by a third within an hour: a difference of a few per cent needs six rounds or
-more, and shows in the pairs before it shows in the means.
+revision's mean, median and range, and each one's difference from the first
+revision's, round by round (the drift of the host cancels out of it). On this
+project's machine the same build's time drifts by a third within an hour: a
+difference of a few per cent needs six rounds or more, and shows in the pairs
+before it shows in the means.
 """
 
 from __future__ import annotations
@@ -91,6 +93,19 @@ def main() -> None:
     for rev, w in walls.items():
         print(f"{rev}: mean {statistics.mean(w):.3f} s, median {statistics.median(w):.3f} s, "
               f"{min(w):.3f}-{max(w):.3f} s over {len(w)} runs")
+    first = args.revs[0]
+    for rev in args.revs[1:]:
+        print(paired(first, rev, walls[first], walls[rev]))
+
+
+def paired(a: str, b: str, wa: list[float], wb: list[float]) -> str:
+    """``b`` against ``a`` round by round: the two ran one after the other in each
+    round, so the host's drift, which moves both, cancels out of their difference."""
+    diff = [y - x for x, y in zip(wa, wb)]
+    faster = sum(d < 0 for d in diff)
+    return (f"{b} - {a}, paired by round: median {statistics.median(diff):+.3f} s, mean "
+            f"{statistics.mean(diff):+.3f} s ({statistics.median(diff) / statistics.median(wa):+.1%}"
+            f" of {a}'s median), faster in {faster} of {len(diff)} rounds")
 
 
 if __name__ == "__main__":
