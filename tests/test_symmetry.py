@@ -130,3 +130,24 @@ def test_a_crossing_among_the_tested_faces_reports_the_skipped_ones_too():
                   section=alone.section[:3])  # its first face crosses nothing, the others each other
     assert checks.measure(far, skip=(np.array([2]), np.array([0]))
                           ).self_intersecting_faces == 0
+
+
+def test_crossings_read_off_images_are_those_testing_every_face_finds(placed):
+    # a fold pushed into a far face of a tested outer part and, turned half a turn,
+    # into its image: the measure that skips the image reports what testing every
+    # face does
+    (mesh, piece, copies, centre, clear), (skipped, image) = placed
+    k = len(skipped) // 2
+    a, b = mesh.faces[image[k], 0], mesh.faces[skipped[k], 0]
+    corners = mesh.vertices[mesh.faces[image[k]]]
+    normal = np.cross(corners[1] - corners[0], corners[2] - corners[0])
+    push = np.round(-1.5 * normal / np.linalg.norm(normal) / GRID) * GRID
+    moved = mesh.vertices.copy()
+    moved[a] += push
+    moved[b] += push * np.array([-1.0, -1.0, 1.0])
+    folded = replace(mesh, vertices=moved)
+    skip = symmetry.covered(folded, piece, copies, centre, clear)
+    assert np.array_equal(skip[0], skipped) and skipped[k] in skip[0]
+    every = checks.measure(folded)
+    assert every.self_intersecting_faces > 0
+    assert checks.measure(folded, skip=skip) == every
