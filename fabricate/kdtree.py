@@ -19,27 +19,34 @@ from pathlib import Path
 MODULE = "scipy.spatial._ckdtree"
 
 
+def _alone() -> type | None:
+    """cKDTree from its extension module loaded by itself, or None where it cannot be."""
+    if "scipy.spatial" in sys.modules or MODULE in sys.modules:
+        return None
+    import scipy
+
+    folder = Path(scipy.__file__).parent / "spatial"
+    found = [folder / f"_ckdtree{suffix}" for suffix in importlib.machinery.EXTENSION_SUFFIXES]
+    path = next((p for p in found if p.is_file()), None)
+    if path is None:
+        return None
+    loader = importlib.machinery.ExtensionFileLoader(MODULE, str(path))
+    spec = importlib.util.spec_from_file_location(MODULE, path, loader=loader)
+    try:
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[MODULE] = module
+        loader.exec_module(module)
+        return module.cKDTree
+    except Exception:  # whatever went wrong, the public import decides
+        sys.modules.pop(MODULE, None)
+        return None
+
+
 def _load() -> type:
-    if "scipy.spatial" not in sys.modules and MODULE not in sys.modules:
-        import scipy
-
-        folder = Path(scipy.__file__).parent / "spatial"
-        for suffix in importlib.machinery.EXTENSION_SUFFIXES:
-            path = folder / f"_ckdtree{suffix}"
-            if path.is_file():
-                loader = importlib.machinery.ExtensionFileLoader(MODULE, str(path))
-                spec = importlib.util.spec_from_file_location(MODULE, path, loader=loader)
-                try:
-                    module = importlib.util.module_from_spec(spec)
-                    sys.modules[MODULE] = module
-                    loader.exec_module(module)
-                    return module.cKDTree
-                except Exception:  # whatever went wrong, the public import decides
-                    sys.modules.pop(MODULE, None)
-                break
-    from scipy.spatial import cKDTree
-
-    return cKDTree
+    tree = _alone()
+    if tree is None:
+        from scipy.spatial import cKDTree as tree
+    return tree
 
 
 cKDTree = _load()

@@ -10,7 +10,7 @@ import hashlib
 import math
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
@@ -351,7 +351,8 @@ class _Products:
         self._seg, self._poly, self._png = seg, poly, png
         # the folders the 3MF and the STL are written into (None: none);
         # (max overhang °, near bed mm)
-        self._threemf, self._stl, self._underside = threemf, stl, underside
+        self._threemf_folder, self._stl_folder = threemf, stl
+        self._underside = underside
         self._staged: list[export.Staged] = []  # removed at close unless published
         self._mesh: Mesh | None = None
         self._made: _Made | None = None
@@ -401,7 +402,7 @@ class _Products:
                 return
             rgb = np.asarray(palette, dtype=np.uint8)[tri_color]
             thumb: Callable[[], bytes] | None = None
-            if self._png and self._threemf is not None:
+            if self._png and self._threemf_folder is not None:
                 # drawn beside the 3MF's model at every size: for smaller meshes the
                 # two had been made one after the other, the picture last, alone on
                 # a core at the build's end (flower n = 5: 2.456 -> 2.411 s and peaks
@@ -415,12 +416,8 @@ class _Products:
                 made.png.set_result(preview.render(mesh, rgb) if self._png else None)
             if self._mesh is not mesh:
                 return
-            staged = None
-            if self._threemf is not None:
-                staged = export.stage(self._threemf / f"{spec.name}.3mf", [_threemf(
-                    spec, mesh, tri_color, palette, parts, thumb, self._hash)])
-                self._staged.append(staged)
-            made.threemf.set_result(staged)
+            made.threemf.set_result(self._stage(self._threemf_folder, ".3mf", lambda: [
+                _threemf(spec, mesh, tri_color, palette, parts, thumb, self._hash)]))
         except BaseException as e:  # raised where the build asks for the product
             for f in mine:
                 if not f.done():
@@ -439,16 +436,22 @@ class _Products:
         try:
             shape = mesh.areas_normals()
             made.underside.set_result(analysis.underside(mesh, *self._underside, shape))
-            staged = None
-            if self._stl is not None:
-                staged = export.stage(self._stl / f"{self._spec.name}.stl", export.stl_chunks(
-                    mesh, f"fabricate {__version__} {self._spec.name}", shape[1]))
-                self._staged.append(staged)
-            made.stl.set_result(staged)
+            made.stl.set_result(self._stage(self._stl_folder, ".stl", lambda: export.stl_chunks(
+                mesh, f"fabricate {__version__} {self._spec.name}", shape[1])))
         except BaseException as e:
             for f in (made.underside, made.stl):
                 if not f.done():
                     f.set_exception(e)
+
+    def _stage(self, folder: Path | None, suffix: str,
+               chunks: Callable[[], Iterable[bytes]]) -> export.Staged | None:
+        """The output ``<name><suffix>`` of ``chunks()`` staged in ``folder`` (None:
+        not made), to be removed at :meth:`close` unless the build publishes it."""
+        if folder is None:
+            return None
+        staged = export.stage(folder / f"{self._spec.name}{suffix}", chunks())
+        self._staged.append(staged)
+        return staged
 
     def _draw(self, mesh: Mesh, rgb: np.ndarray, png: Future, shrunk: Future) -> None:
         """The preview's PNG and the 3MF's thumbnail, shrunk from the picture itself
