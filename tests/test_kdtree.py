@@ -46,3 +46,26 @@ def test_where_scipy_keeps_the_module_elsewhere_it_is_the_public_import():
         "from fabricate.kdtree import cKDTree\n"
         "print('scipy.spatial' in sys.modules, cKDTree.__module__)\n")
     assert out.split() == ["True", "scipy.spatial._ckdtree"]
+
+
+def test_a_build_imports_neither_f2py_nor_numpy_testing_and_leaves_numpy_as_it_was():
+    out = _run(
+        "import sys\n"
+        "import fabricate.cli, fabricate.pipeline\n"
+        "import numpy as np\n"
+        "print('numpy.f2py' in sys.modules, 'numpy.testing' in sys.modules,\n"
+        "      'f2py' in vars(np), 'testing' in vars(np))\n"
+        "import scipy._lib.array_api_compat.numpy as xp\n"
+        "np.testing.assert_equal(1, 1)\n"
+        "print(xp.testing.assert_allclose is np.testing.assert_allclose,\n"
+        "      np.testing is sys.modules['numpy.testing'], callable(xp.f2py.run_main))\n")
+    assert out.split() == ["False"] * 4 + ["True"] * 3
+
+
+def test_where_numpy_testing_came_first_scipy_has_the_module_itself():
+    out = _run(
+        "import numpy.testing\n"
+        "import fabricate.kdtree\n"
+        "import scipy._lib.array_api_compat.numpy as xp\n"
+        "print(xp.testing is numpy.testing)\n")
+    assert out == "True"
