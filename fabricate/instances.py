@@ -154,10 +154,8 @@ def find(placed: Placements | None, kept: Segments, sides: np.ndarray,
 
     groups: list[tuple[Item, ...]] = []
     group_of: dict[int, int] = {}  # class -> group
-    copies = 0
 
     def expand(node: int) -> list[Item]:
-        nonlocal copies
         items = [Item(c) for c in owned.get(node, ())]
         for ch in children.get(node, ()):
             k = int(cls[ch])
@@ -166,15 +164,74 @@ def find(placed: Placements | None, kept: Segments, sides: np.ndarray,
                     groups.append(tuple(expand(int(rep[k]))))
                     group_of[k] = len(groups) - 1
                 moved = bool(ch != rep[k])
-                copies += moved
                 items.append(Item(-1, group_of[k], motion[ch] if moved else None))
             else:
                 items += expand(ch)
         return items
 
     root = tuple(expand(0))
+    corners = _corners(kept)
+    found = groups  # each matched against the groups as found, not as rewritten
+    groups = [_as_moved(items, found[:k], corners) for k, items in enumerate(found)]
+    copies = sum(it.transform is not None for g in (*groups, root) for it in g)
     build = sorted({it.index for g in (*groups, root) for it in g if it.group < 0})
     return Shared(tuple(groups), root, np.asarray(build, dtype=np.int64), copies)
+
+
+def _corners(kept: Segments) -> np.ndarray:
+    """(8, 3) float64 the corners of the box holding every kept capsule's axis."""
+    ends = np.vstack([kept.start, kept.end])
+    lo, hi = ends.min(axis=0), ends.max(axis=0)
+    return np.array([[(lo, hi)[(k >> a) & 1][a] for a in range(3)] for k in range(8)])
+
+
+def _as_moved(items: tuple[Item, ...], earlier: list[tuple[Item, ...]],
+              corners: np.ndarray) -> tuple[Item, ...]:
+    """``items`` of a shared solid, its shared solids replaced by one moved copy of an
+    ``earlier`` group made of the same ones, in the same order and nothing else, where
+    one rigid motion takes each of that group's placements onto this one's (to EPS at
+    ``corners``, the kept capsules' box: two affine maps differ most at a corner of a
+    box); otherwise ``items`` as they are.
+
+    The seed flower's sub-structure drawn as a branch is its axis capsule and the same
+    five placed solids as the one drawn along a trunk, whose axis the trunk holds:
+    moved, the one is the other's union but for the axis, which joins it in a union of
+    two (flower n = 7: that sub-structure's union 0.33 -> 0.22 s, the section's 1.77 ->
+    1.59 s, 3 runs each). Both are made anyway, each placed at least twice.
+    """
+    own = tuple(it for it in items if it.group < 0)
+    sub = [it for it in items if it.group >= 0]
+    key = [it.group for it in sub]
+    for j, other in enumerate(earlier):
+        if len(sub) < 2 or [it.group for it in other] != key:
+            continue
+        move = _after(_motion(sub[0]), _undone(_motion(other[0])))
+        if all(_near(_after(move, _motion(o)), _motion(s), corners) for o, s in zip(other, sub)):
+            still = _near(move, np.eye(3, 4), corners)
+            return own + (Item(-1, j, None if still else move),)
+    return items
+
+
+def _motion(item: Item) -> np.ndarray:
+    return np.eye(3, 4) if item.transform is None else np.asarray(item.transform, dtype=np.float64)
+
+
+def _after(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(3, 4) the motion ``b``, then ``a`` (each (3, 4): p -> R p + t)."""
+    return np.concatenate([a[:, :3] @ b[:, :3], (a[:, :3] @ b[:, 3] + a[:, 3])[:, None]], axis=1)
+
+
+def _undone(a: np.ndarray) -> np.ndarray:
+    """(3, 4) the inverse of the rigid motion ``a``."""
+    r = a[:, :3].T
+    return np.concatenate([r, (-r @ a[:, 3])[:, None]], axis=1)
+
+
+def _near(a: np.ndarray, b: np.ndarray, corners: np.ndarray) -> bool:
+    """Whether the motions ``a`` and ``b`` take each of ``corners`` (k, 3) within EPS of
+    the same point."""
+    gap = corners @ (a[:, :3] - b[:, :3]).T + (a[:, 3] - b[:, 3])
+    return bool(np.all(np.linalg.norm(gap, axis=1) <= EPS))
 
 
 @dataclass(frozen=True)

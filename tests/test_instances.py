@@ -81,6 +81,48 @@ def test_flower_plan_places_every_kept_capsule_once(n):
     _assert_covers(r, shared)
 
 
+def test_a_branch_is_made_as_the_trunk_placed_one_moved_with_its_own_axis():
+    # the flower's sub-structure drawn as a branch holds its axis capsule and the same
+    # five solids as the one along a trunk (whose axis the trunk holds): the plan makes
+    # it as that one moved, and still places every kept capsule once
+    r, shared = _section(paper_flower(4, 75, 0.4))
+    made_moved = [g for g in shared.groups
+                  if len(g) == 2 and g[0].group < 0 and g[1].group >= 0
+                  and g[1].transform is not None]
+    assert len(made_moved) == 4 - 2  # a level each, but the lowest and the section's own
+    for g in made_moved:
+        assert all(it.group >= 0 for it in shared.groups[g[1].group])
+    _assert_covers(r, shared)
+
+
+def _turn(deg: float, shift: tuple) -> np.ndarray:
+    return np.column_stack([rotation_z(deg), shift])
+
+
+def test_solids_are_made_as_an_earlier_one_moved_only_where_one_motion_fits_each():
+    Item = instances.Item
+    corners = np.array([[x, y, z] for x in (0, 100) for y in (0, 100) for z in (0, 1.0)])
+    a = _turn(30, (1, 2, 0))
+    earlier = [(Item(3),), (Item(4),), (Item(-1, 0, None), Item(-1, 1, a))]
+    move = _turn(60, (10, -3, 0))
+    moved = [instances._after(move, instances._motion(it)) for it in earlier[2]]
+    items = (Item(7), Item(-1, 0, moved[0]), Item(-1, 1, moved[1]))
+    out = instances._as_moved(items, earlier, corners)
+    assert [(it.index, it.group) for it in out] == [(7, -1), (-1, 2)]
+    assert np.allclose(out[1].transform, move, atol=1e-12)
+    # one placement 1e-6 mm off (EPS is 1e-7): each is placed as it was
+    off = moved[1].copy()
+    off[0, 3] += 1e-6
+    one_off = items[:2] + (Item(-1, 1, off),)
+    assert instances._as_moved(one_off, earlier, corners) is one_off
+    # other solids, or the same in another order: as they are
+    swapped = (items[0], items[2], items[1])
+    assert instances._as_moved(swapped, earlier, corners) is swapped
+    # the motion that takes the earlier one onto itself places it where it was built
+    out = instances._as_moved((Item(8), Item(-1, 0, None), Item(-1, 1, a)), earlier, corners)
+    assert [(it.index, it.group, it.transform) for it in out] == [(8, -1, None), (-1, 2, None)]
+
+
 def test_trunks_merged_across_placements_are_built_once():
     # the flower's trunk F F F is one merged capsule over three placements; it belongs
     # to the placement that holds all three, and the placements under it differ from
