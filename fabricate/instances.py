@@ -201,9 +201,11 @@ def _as_moved(items: tuple[Item, ...], earlier: list[tuple[Item, ...]],
     """
     own = tuple(it for it in items if it.group < 0)
     sub = [it for it in items if it.group >= 0]
+    if len(sub) < 2:
+        return items
     key = [it.group for it in sub]
     for j, other in enumerate(earlier):
-        if len(sub) < 2 or [it.group for it in other] != key:
+        if [it.group for it in other] != key:
             continue
         move = _after(_motion(sub[0]), _undone(_motion(other[0])))
         if all(_near(_after(move, _motion(o)), _motion(s), corners) for o, s in zip(other, sub)):

@@ -48,7 +48,7 @@ def test_where_scipy_keeps_the_module_elsewhere_it_is_the_public_import():
     assert out.split() == ["True", "scipy.spatial._ckdtree"]
 
 
-def test_a_build_imports_neither_f2py_nor_numpy_testing_and_leaves_numpy_as_it_was():
+def test_fabricate_imports_neither_f2py_nor_numpy_testing_and_leaves_numpy_as_it_was():
     out = _run(
         "import sys\n"
         "import fabricate.cli, fabricate.pipeline\n"
