@@ -428,17 +428,21 @@ def _geometry(mm) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _runs(mm) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(r,) int64 original ID and (r,) int64 triangle count of each run of a Mesh64,
-    and (r, 4, 3) float64 its transform (rows: the images of x, y, z, then the
-    translation)."""
+    """(r,) int64 original ID and (r,) int64 triangle count of each run of a Mesh64
+    that holds triangles, and (r, 4, 3) float64 its transform (rows: the images of x,
+    y, z, then the translation)."""
     run_ids = np.asarray(mm.run_original_id, dtype=np.int64)
     per_run = np.diff(np.asarray(mm.run_index, dtype=np.int64)) // 3
     motion = np.asarray(mm.run_transform, dtype=np.float64)
     # manifold3d 3.5 gives each run's 3 x 4 matrix column by column, (r, 4, 3);
     # 4.0 gives the matrices themselves, (r, 3, 4)
-    if motion.shape[1:] == (3, 4):
-        return run_ids, per_run, motion.transpose(0, 2, 1)
-    return run_ids, per_run, motion.reshape(-1, 4, 3)
+    motion = motion.transpose(0, 2, 1) if motion.shape[1:] == (3, 4) else motion.reshape(-1, 4, 3)
+    # a split keeps every run of what it split, with triangles or not: the flower
+    # n = 7's core held 504 of its 46,890, and naming the rest took 0.14 s
+    keep = per_run > 0
+    if keep.all():
+        return run_ids, per_run, motion
+    return run_ids[keep], per_run[keep], motion[keep]
 
 
 def _run_meta(run_ids: np.ndarray, motion: np.ndarray, sources: Sources | None, copies: int,

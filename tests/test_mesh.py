@@ -240,6 +240,17 @@ def test_run_transforms_read_the_same_from_either_manifold3d_layout():
         np.testing.assert_array_equal(_runs(other)[2], v35)
 
 
+def test_runs_a_split_leaves_empty_are_left_out():
+    # a split keeps every run of what it split: here two of the inside's three are empty
+    a = m3d.Manifold.cube((1.0, 1.0, 1.0)).as_original()
+    b = m3d.Manifold.cube((1.0, 1.0, 1.0)).translate((5.0, 0.0, 0.0)).as_original()
+    inside, _ = (a + b).split(m3d.Manifold.cube((2.0, 2.0, 2.0)).translate((-0.5, -0.5, -0.5)))
+    mm = inside.to_mesh64()
+    assert len(np.asarray(mm.run_original_id)) > 1
+    ids, per_run, motion = _runs(mm)
+    assert ids.tolist() == [a.original_id()] and per_run.tolist() == [12] and len(motion) == 1
+
+
 def test_cross_and_box_give_what_numpy_gives_to_the_bit():
     rng = np.random.default_rng(7)
     a, b = rng.normal(size=(1000, 3)) * 1e3, rng.normal(size=(1000, 3)) * 1e-3
