@@ -16,7 +16,9 @@ placement is used as a copy only when every kept capsule inside it is, to
 of a representative placement of that sub-structure (same radius and sides).
 Merged trunks that run across placements, capsules absorbed in one place and
 not in another, tropism, ``$``: any of these make placements differ, and those
-are then built from their own capsules, as without this module. The copy's
+are then built from their own capsules, as without this module. A shared solid
+that is an earlier one under one more motion is made as that one moved
+(:func:`_as_moved`): each such step adds at most 1e-7 mm. The copy's
 polygonal capsules are turned with it, so its facets differ from the ones built
 in place, within the same tolerance. Depth and colour may differ: once meshed,
 every placed capsule's triangles are named after the kept capsule they stand for
