@@ -9,8 +9,8 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 
 import numpy as np
-import pymeshlab
 
+from . import meshlab
 from .errors import GeometryError
 from .mesh import Mesh, compact, cross, row_max, row_min
 
@@ -370,10 +370,10 @@ def _crossing_among(mesh: Mesh, faces: np.ndarray) -> np.ndarray:
     # only the vertices these faces use: a re-check around a few mended faces would
     # otherwise copy every vertex of the mesh into pymeshlab
     used, local = compact(np.take(mesh.faces, faces, axis=0), len(mesh.vertices))
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=mesh.vertices[used],
-                               face_matrix=local.astype(np.int32)))
-    ms.compute_selection_by_self_intersections_per_face()
+    ms = meshlab.MeshSet()
+    ms.add_mesh(meshlab.Mesh(vertex_matrix=mesh.vertices[used],
+                             face_matrix=local.astype(np.int32)))
+    ms.apply_filter("compute_selection_by_self_intersections_per_face")
     return faces[np.flatnonzero(ms.current_mesh().face_selection_array())]
 
 

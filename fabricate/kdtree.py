@@ -18,13 +18,13 @@ the real ones when first used (:class:`_Forward`); numpy is then left as it was.
 from __future__ import annotations
 
 import importlib
-import importlib.machinery
-import importlib.util
 import sys
 import types
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+
+from . import extension
 
 MODULE = "scipy.spatial._ckdtree"
 FORWARDED = ("f2py", "testing")
@@ -62,21 +62,8 @@ def _alone() -> type | None:
         return None
     import scipy
 
-    folder = Path(scipy.__file__).parent / "spatial"
-    found = [folder / f"_ckdtree{suffix}" for suffix in importlib.machinery.EXTENSION_SUFFIXES]
-    path = next((p for p in found if p.is_file()), None)
-    if path is None:
-        return None
-    loader = importlib.machinery.ExtensionFileLoader(MODULE, str(path))
-    spec = importlib.util.spec_from_file_location(MODULE, path, loader=loader)
-    try:
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[MODULE] = module
-        loader.exec_module(module)
-        return module.cKDTree
-    except Exception:  # whatever went wrong, the public import decides
-        sys.modules.pop(MODULE, None)
-        return None
+    module = extension.load(MODULE, Path(scipy.__file__).parent / "spatial")
+    return None if module is None else module.cKDTree
 
 
 def _load() -> type:
