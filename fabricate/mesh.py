@@ -244,7 +244,8 @@ def from_manifold(solid: m3d.Manifold, sources: Sources | None = None, copies: i
     but not transforms), after undoing ``placement`` (R (3, 3), t (3,): p -> R p + t,
     the motion of the whole solid since its copies were turned into place).
     Triangles that welding collapses to zero area are dropped, as STL readers do.
-    ``collapse=False``: the solid has been through :func:`collapse_slivers` already.
+    ``collapse=False``: its slivers are collapsed already (:func:`collapse_slivers`, or
+    its unions made at the grid step's tolerance, solids.capsules).
     """
     v, faces, _, source, section = _arrays((collapse_slivers(solid) if collapse else solid)
                                            .to_mesh64(), sources, copies, placement)

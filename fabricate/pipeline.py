@@ -23,7 +23,7 @@ from . import (__version__, analysis, checks, colors, export, finish, heap, inst
                lsystem, materials, preview, reduce, report, solids, symmetry, turtle, union)
 from .errors import FabricateError, GeometryError, SpecError
 from .mesh import (GRID, Mesh, Sources, built_behind, collapse_near, collapse_short,
-                   collapse_slivers, flat_bed, from_manifold, from_pieces)
+                   flat_bed, from_manifold, from_pieces)
 from .profiles import Profile, Tolerances
 from .segments import Polygons, Segments, radial_copies, radial_polygons
 from .spec import MAX_ITERATIONS, Spec
@@ -648,7 +648,14 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
     last: checks.Verification | None = None
     for attempt in range(1, MAX_ATTEMPTS + 1):
         built = np.arange(len(seg)) if shared is None else shared.build
-        parts = solids.capsules(seg.select(built), tol.chord_error, roll[built], sides[built])
+        # with symmetry each union collapses the slivers it makes (solids.capsules),
+        # not the section once unioned: the flower (n = 3..7, 3 radii, 3 tolerances)
+        # and the seed samples kept their volumes to the report's digits and came
+        # out clean at once (n = 5 at 0.1 mm had 4 folds to mend), the section's
+        # collapse gone (n = 7 -0.48 s, n = 5 -0.09 s). Not without: ABOP 1.24c, cut
+        # flat in its parts, came out with 30 defects to mend instead of none.
+        parts = solids.capsules(seg.select(built), tol.chord_error, roll[built], sides[built],
+                                GRID if copies > 1 else 0.0)
         id_to_source = {p.original_id(): int(i) for i, p in zip(built, parts)}
         for k, p in enumerate(plate_parts):
             id_to_source[p.original_id()] = len(seg) + k
@@ -656,7 +663,7 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
         sources = Sources(id_to_source) if shared is None else Sources(id_to_source, seg)
         exact, cut = _section(parts, plate_parts, shared, copies, plan)
         # The section is not checked on its own before it is placed: since slivers
-        # are collapsed (collapse_slivers) it came out clean in every symmetric
+        # are collapsed (as the unions make them) it came out clean in every symmetric
         # build measured (the flower n = 3..5 at radius 0.4 and 0.8 mm and
         # tolerance 0.05, 0.1 and 0.2 mm, the seed tree n = 3..5: 24 of 24), and
         # its check cost a sixth of the whole's, in vain; the whole is checked and
@@ -711,8 +718,9 @@ def _section(parts: list, plate_parts: list, shared: instances.Shared | None, co
              plan: _Plan) -> tuple[Any, float | None]:
     """The union of one section (of ``parts`` and ``plate_parts``, or of the shared
     sub-structures) and the height it was cut flat at (:func:`_section_trim`), or
-    None. With symmetry it is cut where its base will be and its slivers collapsed;
-    without, only where sub-structures are shared (the whole is cut in _finish
+    None. With symmetry it is cut where its base will be, its slivers collapsed as
+    its unions made them (solids.capsules' tolerance); without, only where
+    sub-structures are shared (the whole is cut in _finish
     otherwise, and its slivers collapsed as it is meshed)."""
     cut = None
     if shared is None:
@@ -730,9 +738,6 @@ def _section(parts: list, plate_parts: list, shared: instances.Shared | None, co
         cut = _section_trim(exact.bounding_box(), plan)
         if cut is not None:
             exact = exact.trim_by_plane((0.0, 0.0, 1.0), cut)
-        # once, on the section: its rotated copies gained no slivers in the
-        # whole (measured on the flower n = 6: 30 crossing faces either way)
-        exact = collapse_slivers(exact)
     return exact, cut
 
 

@@ -110,19 +110,24 @@ def _perpendiculars(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def capsules(seg: Segments, chord_error: float, roll: np.ndarray,
-             sides: np.ndarray | None = None) -> list[m3d.Manifold]:
+             sides: np.ndarray | None = None, tolerance: float = 0.0) -> list[m3d.Manifold]:
     """One manifold per segment, in order; each is an original (its own ID).
 
     roll : (n,) float64 angle of each capsule's ring about its axis, radians.
     sides : (n,) int64 sides of each capsule; by default from ``chord_error``.
+    tolerance : manifold3d's tolerance of each capsule (mm; 0: its own, about 1e-15
+        of its size). A boolean's result keeps its inputs' largest tolerance and
+        simplifies the vertices it makes at it: a union of capsules at the grid step
+        collapses the slivers it makes as it makes them (mesh.collapse_slivers).
     """
     if sides is None:
         sides = sides_for(seg.radius, chord_error)
     # as_original: manifold3d 4.0 gives every hull the same original ID (3.x gave each
     # its own), and the colours and the shared copies follow the IDs
-    return [m3d.Manifold.hull_points(capsule_points(a, b, float(r), int(k), float(q)))
+    made = [m3d.Manifold.hull_points(capsule_points(a, b, float(r), int(k), float(q)))
             .as_original()
             for a, b, r, k, q in zip(seg.start, seg.end, seg.radius, sides, roll)]
+    return [p.set_tolerance(tolerance) for p in made] if tolerance > 0 else made
 
 
 def plates(poly: Polygons, thickness: float) -> tuple[list[m3d.Manifold], list[int]]:

@@ -231,14 +231,18 @@ def test_products_made_ahead_are_those_of_the_mesh_built(tmp_path, monkeypatch):
 
 
 def test_products_of_a_mended_whole_are_made_while_it_is_measured(tmp_path, monkeypatch):
-    # The paper's flower at n = 5 and 0.1 mm leaves 4 folds to mend (bench/tolerance.py):
-    # the whole's products are not made or are stopped at the first crossing (whichever
-    # its topology or the crossing comes first), and those of the mended mesh, started
+    # The paper's flower at n = 5 and 0.1 mm, its capsules unioned at their own
+    # tolerance and its slivers left as they are, leaves 4 folds to mend: the whole's
+    # products are not made or are stopped at the first crossing (whichever its
+    # topology or the crossing comes first), and those of the mended mesh, started
     # while it is measured, are the ones written, not started again.
     from test_export import read_3mf_strict
 
     events = []
     start, measure = pipeline._Products.start, pipeline.checks.measure
+    capsules = pipeline.solids.capsules
+    monkeypatch.setattr(pipeline.solids, "capsules",
+                        lambda seg, chord, roll, sides, tolerance: capsules(seg, chord, roll, sides))
 
     def starting(self, mesh, *args, **kwargs):
         events.append(("start", mesh))
@@ -261,3 +265,12 @@ def test_products_of_a_mended_whole_are_made_while_it_is_measured(tmp_path, monk
     objs = model.GetMeshObjects()
     assert objs.MoveNext() and warnings == []
     assert objs.GetCurrentMeshObject().GetTriangleCount() == len(built.mesh.faces)
+
+
+def test_a_symmetric_flower_that_had_folds_to_mend_comes_out_clean_at_once():
+    # before its capsules were unioned at the grid's tolerance, the flower at n = 5 and
+    # 0.1 mm had 4 folds to mend (the test above makes them again)
+    s = spec.loads('name = "f"\n' + paper_flower(5, 75.0, 0.4, copies=6))
+    built = pipeline.build(s, profiles.with_tolerance(MK4, 0.1), None, preview_png=False)
+    assert built.report["union_attempts"] == 1 and built.report["defects_mended"] == 0
+    assert built.report["self_intersecting_faces"] == 0 and built.report["triangles"] > 400_000

@@ -72,3 +72,29 @@ def test_caps_bulge_outwards_whatever_the_drawing_direction(a, b):
     lo, hi = np.minimum(a, b) - r, np.maximum(a, b) + r
     np.testing.assert_allclose(box[:3], lo, atol=0.02)
     np.testing.assert_allclose(box[3:], hi, atol=0.02)
+
+
+def test_capsules_at_a_tolerance_are_the_same_capsules_and_their_union_keeps_it():
+    from fabricate.mesh import GRID
+
+    rng = np.random.default_rng(1)
+    fewer = 0
+    for _ in range(6):
+        # two capsules a few grid steps apart: their union is all slivers
+        off = rng.normal(size=3) * 3e-5
+        seg = seg_of([[0, 0, 0], off], [[10, 0, 0], [10, 0, 0] + off + rng.normal(size=3) * 3e-5],
+                     1.0)
+        roll, sides = rng.uniform(0, 2 * math.pi, 2), np.array([12, 12])
+        own, at = capsules(seg, 0.05, roll, sides), capsules(seg, 0.05, roll, sides, GRID)
+        for p, q in zip(own, at):
+            assert np.array_equal(np.asarray(p.to_mesh64().vert_properties),
+                                  np.asarray(q.to_mesh64().vert_properties))
+            assert q.get_tolerance() == GRID
+        assert len({q.original_id() for q in at}) == 2
+        u_own = m3d.Manifold.batch_boolean(own, m3d.OpType.Add)
+        u_at = m3d.Manifold.batch_boolean(at, m3d.OpType.Add)
+        assert u_at.get_tolerance() == GRID and u_at.genus() == 0
+        assert u_at.num_tri() <= u_own.num_tri()
+        fewer += u_at.num_tri() < u_own.num_tri()
+        assert abs(u_at.volume() - u_own.volume()) <= 1e-6 * u_own.volume()
+    assert fewer >= 2  # the slivers collapsed as the union made them
