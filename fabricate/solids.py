@@ -115,7 +115,7 @@ def capsules(seg: Segments, chord_error: float, roll: np.ndarray,
 
     roll : (n,) float64 angle of each capsule's ring about its axis, radians.
     sides : (n,) int64 sides of each capsule; by default from ``chord_error``.
-    tolerance : manifold3d's tolerance of each capsule (mm; 0: its own, about 1e-15
+    tolerance : manifold3d's tolerance of each capsule (mm; 0: its own, about 1e-12
         of its size). A boolean's result keeps its inputs' largest tolerance and
         simplifies the vertices it makes at it: a union of capsules at the grid step
         collapses the slivers it makes as it makes them (mesh.collapse_slivers).

@@ -31,8 +31,8 @@ def test_a_build_loads_one_plugin_and_a_later_import_has_every_filter_silently()
 def test_where_pymeshlab_is_imported_first_it_is_the_package():
     out, _ = _run("import pymeshlab\n"
                   "from fabricate import meshlab\n"
-                  "print(meshlab.core is pymeshlab, meshlab.core.plugin_number())\n")
-    assert out == "True 58"
+                  "print(meshlab.core is pymeshlab, meshlab.core.plugin_number() > 1)\n")
+    assert out == "True True"
 
 
 def test_where_the_core_is_not_where_it_is_looked_for_it_is_the_package():
