@@ -649,7 +649,7 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
     for attempt in range(1, MAX_ATTEMPTS + 1):
         built = np.arange(len(seg)) if shared is None else shared.build
         # with symmetry each union collapses the slivers it makes (solids.capsules),
-        # not the section once unioned: the flower (n = 3..7, 3 radii, 3 tolerances)
+        # not the section once unioned: the flower (n = 3..7, radius 0.3-0.8 mm, 0.05-0.2 mm)
         # and the seed samples kept their volumes to the report's digits and came
         # out clean at once (n = 5 at 0.1 mm had 4 folds to mend), the section's
         # collapse gone (n = 7 -0.48 s, n = 5 -0.09 s). Not without: ABOP 1.24c, cut
