@@ -124,10 +124,10 @@ def capsules(seg: Segments, chord_error: float, roll: np.ndarray,
         sides = sides_for(seg.radius, chord_error)
     # as_original: manifold3d 4.0 gives every hull the same original ID (3.x gave each
     # its own), and the colours and the shared copies follow the IDs
-    made = [m3d.Manifold.hull_points(capsule_points(a, b, float(r), int(k), float(q)))
+    made = (m3d.Manifold.hull_points(capsule_points(a, b, float(r), int(k), float(q)))
             .as_original()
-            for a, b, r, k, q in zip(seg.start, seg.end, seg.radius, sides, roll)]
-    return [p.set_tolerance(tolerance) for p in made] if tolerance > 0 else made
+            for a, b, r, k, q in zip(seg.start, seg.end, seg.radius, sides, roll))
+    return [p.set_tolerance(tolerance) if tolerance > 0 else p for p in made]
 
 
 def plates(poly: Polygons, thickness: float) -> tuple[list[m3d.Manifold], list[int]]:
