@@ -13,7 +13,7 @@ about the triangles of the result (flower n = 6: 25 s -> 2.3 s).
 What is built is still exactly the kept capsules of :mod:`reduce`: a
 placement is used as a copy only when every kept capsule inside it is, to
 1e-7 mm, the image under one rigid motion of the kept capsule in the same place
-of a representative placement of that sub-structure (same radius and sides).
+of a representative placement of that sub-structure (same radius and facets).
 Merged trunks that run across placements, capsules absorbed in one place and
 not in another, tropism, ``$``: any of these make placements differ, and those
 are then built from their own capsules, as without this module. A shared solid
@@ -130,19 +130,19 @@ def placements(axiom: str, grammar: Grammar, iterations: int,
     return Placements(tree, tuple(groups))
 
 
-def find(placed: Placements | None, kept: Segments, sides: np.ndarray,
+def find(placed: Placements | None, kept: Segments, facets: np.ndarray,
          span: np.ndarray) -> Shared | None:
     """The shared sub-structures of one section, or None where nothing repeats.
 
     placed : :func:`placements` of the section's drawn segments (None: nothing is).
-    kept, sides, span : the reduced capsules (:class:`reduce.Reduced`): each covers
+    kept, facets, span : the reduced capsules (:class:`reduce.Reduced`): each covers
         drawn segments span[i, 0] .. span[i, 1].
     """
     if placed is None:
         return None
     tree = placed.tree
     owner = _owners(tree, span)
-    cls, rep, motion = _classes(placed, kept, sides, span)
+    cls, rep, motion = _classes(placed, kept, facets, span)
     members = np.bincount(cls[cls >= 0], minlength=len(rep))
     shared = members >= 2
     if not shared.any():
@@ -319,7 +319,7 @@ def _owners(tree: _Tree, span: np.ndarray) -> np.ndarray:
     return owner
 
 
-def _classes(placed: Placements, kept: Segments, sides: np.ndarray,
+def _classes(placed: Placements, kept: Segments, facets: np.ndarray,
              span: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sort the placements of each sub-structure into copies of a few representatives.
 
@@ -333,7 +333,7 @@ def _classes(placed: Placements, kept: Segments, sides: np.ndarray,
     motion = np.broadcast_to(np.eye(3, 4), (p, 3, 4)).copy()
     reps: list[int] = []
     ends = np.stack([kept.start, kept.end], axis=1)  # (m, 2, 3)
-    attrs = np.column_stack([kept.radius.view(np.int64), sides])
+    attrs = np.column_stack([kept.radius.view(np.int64), facets])
     for group in placed.groups:
         nodes, pts = group.nodes, group.points
         # placements of one sub-structure never nest (they are the same number of

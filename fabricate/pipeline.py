@@ -193,7 +193,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
             plan_r = reduce.reduce(base, tol.chord_error)
             reduced = plan_r.segments
             shared = None if placed is None else instances.find(
-                placed.result(), reduced, plan_r.sides, plan_r.span)
+                placed.result(), reduced, plan_r.facets, plan_r.span)
     if len(reduced) * spec.copies > MAX_CAPSULES:
         raise SpecError(f"lsystem.iterations: the figure keeps {len(reduced) * spec.copies:,} "
                         f"capsules after reduction, more than the limit of {MAX_CAPSULES:,}; "
@@ -216,7 +216,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
     try:
         with stage("union"):
             _, mesh, verification, attempts, info = _solidify_verified(
-                reduced, plan_r.sides, poly, spec.copies, tol,
+                reduced, plan_r.facets, poly, spec.copies, tol,
                 PLATE_FEATURES * 2.0 * tol.min_radius, plan, keep_solid=multi_material,
                 shared=shared,
                 ahead=None if multi_material else products.start)
@@ -607,7 +607,7 @@ def _finish(exact, plan: _Plan, build_volume,
     return solid, info
 
 
-def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies: int,
+def _solidify_verified(seg: Segments, facets: np.ndarray, poly: Polygons, copies: int,
                        tol: Tolerances, thickness: float, plan: _Plan, keep_solid: bool = True,
                        shared: instances.Shared | None = None,
                        ahead: Callable[[Mesh | None, np.ndarray], None] | None = None):
@@ -654,7 +654,7 @@ def _solidify_verified(seg: Segments, sides: np.ndarray, poly: Polygons, copies:
         # out clean at once (n = 5 at 0.1 mm had 4 folds to mend), the section's
         # collapse gone (n = 7 -0.48 s, n = 5 -0.09 s). Not without: ABOP 1.24c, cut
         # flat in its parts, came out with 30 defects to mend instead of none.
-        parts = solids.capsules(seg.select(built), tol.chord_error, roll[built], sides[built],
+        parts = solids.capsules(seg.select(built), tol.chord_error, roll[built], facets[built],
                                 GRID if copies > 1 else 0.0)
         id_to_source = {p.original_id(): int(i) for i, p in zip(built, parts)}
         for k, p in enumerate(plate_parts):

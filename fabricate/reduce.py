@@ -26,7 +26,7 @@ import numpy as np
 
 from .kdtree import cKDTree
 from .segments import Segments
-from .solids import facet_depth, sides_for, triangle_count
+from .solids import facet_depth, facets_for, triangle_count
 from .threads import two_at_a_time
 
 # Directions closer than this (radians) and lines closer than this (mm) are the same line.
@@ -131,8 +131,9 @@ class Reduced:
     ----------
     segments : Segments (m,)
         The kept segments, in drawing order.
-    sides : (m,) int64
-        Sides around the axis of each kept capsule.
+    facets : (m, 2) int64
+        Sides around the axis and rings per hemisphere of each kept capsule
+        (solids.facets_for).
     merged, buried, absorbed : int
         Segments joined into collinear neighbours; capsules inside a kept capsule
         exactly; capsules inside one only once shrunk by the tolerance.
@@ -143,7 +144,7 @@ class Reduced:
     """
 
     segments: Segments
-    sides: np.ndarray
+    facets: np.ndarray
     merged: int
     buried: int
     absorbed: int
@@ -173,19 +174,20 @@ def reduce(seg: Segments, tolerance: float, exact: bool = False) -> Reduced:
     i, j, gap = _containers(merged, rank, 0.0 if exact else tolerance)
     options = []
     for share in shares:
-        sides = sides_for(r, share * tolerance)
-        if share < 1.0 and np.any(facet_depth(r, sides) > share * tolerance):
+        facets = facets_for(r, share * tolerance)
+        depth = facet_depth(r, facets)
+        if share < 1.0 and np.any(depth > share * tolerance):
             continue  # finer than MAX_SIDES sides facet: its promise would not hold
-        need = gap + facet_depth(r, sides)[j]
+        need = gap + depth[j]
         removed, exact_into = _remove(n, i, j, need, rank, 0.0 if exact else tolerance)
-        options.append((share, sides, removed, exact_into))
-    cost = np.array([triangle_count(sides)[~removed].sum() for _, sides, removed, _ in options],
+        options.append((share, facets, removed, exact_into))
+    cost = np.array([triangle_count(facets)[~removed].sum() for _, facets, removed, _ in options],
                     dtype=np.float64)
     if len({o[2].tobytes() for o in options}) > 1:  # else the same capsules overlap
         cost += PAIR_COST * overlap_counts(merged, [~o[2] for o in options])
-    share, sides, removed, exact_into = options[int(np.argmin(cost))]
+    share, facets, removed, exact_into = options[int(np.argmin(cost))]
     keep = ~removed
-    return Reduced(merged.select(keep) if removed.any() else merged, sides[keep],
+    return Reduced(merged.select(keep) if removed.any() else merged, facets[keep],
                    merged=len(seg) - n, buried=int(exact_into.sum()),
                    absorbed=int(removed.sum() - exact_into.sum()), facet_share=share,
                    span=span[keep])

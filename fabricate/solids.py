@@ -10,6 +10,7 @@ hundreds of self-intersecting faces on the seed flower at n = 4).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import manifold3d as m3d
@@ -22,14 +23,18 @@ MIN_SIDES = 8
 # radius over about 6,600 tolerances: 33 mm at the finest, 0.005 mm) is refused by
 # the build (pipeline.check_faceting) rather than faceted deeper than promised.
 MAX_SIDES = 256
+# ... and the most rings of latitude in each hemisphere, the equator's included (a
+# quarter of the sides, as sides_for counts on).
+MAX_RINGS = -(-MAX_SIDES // 4)
 
 
 def sides_for(radius: np.ndarray, chord_error: float) -> np.ndarray:
-    """Sides around the axis so no facet lies deeper than ``chord_error`` inside the round capsule.
+    """Sides around the axis so no facet lies deeper than ``chord_error`` inside the
+    round capsule, with as many rings of latitude as sides allow (a quarter).
 
-    The deepest point of a cap facet (a quad spanning π/n in longitude and at
-    most that in latitude) lies ``r (1 - cos²(π/n))`` inside the sphere, twice
-    the sagitta of the ring alone.
+    The deepest point of such a cap facet (a quad spanning π/n in longitude and at
+    most that in latitude) lies at most ``r (1 - cos²(π/n))`` inside the sphere,
+    twice the sagitta of the ring alone.
 
     radius : (n,) float64 -> (n,) int64 in [MIN_SIDES, MAX_SIDES]
     """
@@ -40,35 +45,85 @@ def sides_for(radius: np.ndarray, chord_error: float) -> np.ndarray:
     return np.clip(np.nan_to_num(n, posinf=MAX_SIDES), MIN_SIDES, MAX_SIDES).astype(np.int64)
 
 
+def facets_for(radius: np.ndarray, chord_error: float) -> np.ndarray:
+    """Sides (:func:`sides_for`) and the fewest rings of latitude per hemisphere that
+    keep the caps' facets within ``chord_error`` of the round capsule (a quarter of
+    the sides where none fewer do).
+
+    The bound that sets the sides is loose for the caps: two rings on 9 sides keep a
+    strand 0.4 mm thick within 0.05 mm (0.0497 mm deep) with 72 triangles, not the
+    108 of three. Fewer sides with more rings, the fewest triangles there, made more
+    triangles after the union (the seed tree at n = 5: 1-7 % more over six roll seeds).
+
+    radius : (n,) float64 -> (n, 2) int64: sides and rings (see :func:`capsule_points`).
+    """
+    r = np.asarray(radius, dtype=np.float64)
+    sides = sides_for(r, chord_error)
+    most = -(-sides // 4)
+    deep = _unit_depths()[sides] * r[:, None]  # (n, MAX_RINGS + 1)
+    with np.errstate(invalid="ignore"):
+        fine = deep <= chord_error  # nan (no such capsule) is not
+    rings = np.where(fine.any(axis=1), np.argmax(fine, axis=1), most)
+    return np.column_stack([sides, rings])
+
+
 def finest_tolerance(radius: float) -> float:
     """The finest tolerance (mm) MAX_SIDES sides keep a strand of ``radius`` mm within."""
-    return float(facet_depth(np.array([radius]), np.array([MAX_SIDES]))[0])
+    return float(radius * _unit_depths()[MAX_SIDES, MAX_RINGS])
 
 
-def facet_depth(radius: np.ndarray, sides: np.ndarray) -> np.ndarray:
-    """How deep (mm) the facets of capsules with ``sides`` sides cut into the round capsule.
+def facet_depth(radius: np.ndarray, facets: np.ndarray) -> np.ndarray:
+    """How deep (mm) the facets of capsules with ``facets`` cut into the round capsule:
+    the round capsule of radius r minus that lies inside the polygonal one.
 
-    radius : (n,) float64, sides : (n,) int64 -> (n,) float64, ``r sin²(π/n)``.
+    radius : (n,) float64, facets : (n, 2) int64 (:func:`facets_for`) -> (n,) float64.
     """
-    return np.asarray(radius, dtype=np.float64) * np.sin(np.pi / np.asarray(sides)) ** 2
+    f = np.asarray(facets, dtype=np.int64).reshape(-1, 2)
+    return np.asarray(radius, dtype=np.float64) * _unit_depths()[f[:, 0], f[:, 1]]
 
 
-def triangle_count(sides: np.ndarray) -> np.ndarray:
-    """(n,) int64 triangles of a capsule with ``sides`` sides (its hull has 2v - 4)."""
-    s = np.asarray(sides, dtype=np.int64)
-    return 2 * (2 * -(-s // 4) * s + 2) - 4
+def triangle_count(facets: np.ndarray) -> np.ndarray:
+    """(n,) int64 triangles of capsules with ``facets`` (n, 2): its hull has 2v - 4
+    for v = 2 s k + 2 vertices."""
+    f = np.asarray(facets, dtype=np.int64).reshape(-1, 2)
+    return 2 * (2 * f[:, 1] * f[:, 0] + 2) - 4
 
 
-def _template(sides: int) -> np.ndarray:
+@functools.cache
+def _unit_depths() -> np.ndarray:
+    """(MAX_SIDES + 1, MAX_RINGS + 1) float64: how deep the facets of the capsule of
+    radius 1 with s sides and k rings (at [s, k]) cut into the round one; nan where
+    there is no such capsule, or more rings than a quarter of the sides.
+
+    Its facets are the rectangles of its body, ``cos(π/s)`` from the axis, and on each
+    cap the trapezoids between neighbouring rings of latitude (the pole the last):
+    each is planar, as its corners pair up across the plane through its middle
+    meridian, so its distance from the end's centre is that of its chord in that
+    plane, from (x_i, z_i) to (x_i+1, z_i+1), x = cos φ cos(π/s), z = sin φ.
+    """
+    out = np.full((MAX_SIDES + 1, MAX_RINGS + 1), np.nan)
+    for k in range(1, MAX_RINGS + 1):
+        first = max(MIN_SIDES, 4 * k - 3)  # the fewest sides a quarter of which is k
+        half = np.pi / np.arange(first, MAX_SIDES + 1)  # (s,) half a side's angle
+        phi = np.arange(k + 1) * (np.pi / 2 / k)  # the rings', then the pole's latitude
+        x = np.cos(phi)[None, :] * np.cos(half)[:, None]
+        x[:, -1] = 0.0
+        z = np.broadcast_to(np.sin(phi), x.shape)
+        chord = (x[:, :-1] * z[:, 1:] - x[:, 1:] * z[:, :-1]) / np.hypot(
+            x[:, 1:] - x[:, :-1], z[:, 1:] - z[:, :-1])
+        out[first:, k] = 1.0 - np.minimum(np.cos(half), chord.min(axis=1))
+    return out
+
+
+def _template(sides: int, rings: int) -> np.ndarray:
     """(k, 3) unit hemisphere-pair directions in a local frame (u, v, w), w the axis.
 
     Rows carry a 4th column: 0 for the start hemisphere, 1 for the end one.
     """
-    lat = max(1, math.ceil(sides / 4))
     theta = np.arange(sides) * (2 * np.pi / sides)
     rows = []
-    for k in range(lat):
-        phi = k * (np.pi / 2) / lat
+    for k in range(rings):
+        phi = k * (np.pi / 2) / rings
         c, s = math.cos(phi), math.sin(phi)
         ring = np.column_stack([c * np.cos(theta), c * np.sin(theta)])
         rows.append(np.column_stack([ring, np.full(sides, -s), np.zeros(sides)]))
@@ -77,15 +132,17 @@ def _template(sides: int) -> np.ndarray:
     return np.vstack(rows)
 
 
-_TEMPLATES: dict[int, np.ndarray] = {}
+_TEMPLATES: dict[tuple[int, int], np.ndarray] = {}
 
 
 def capsule_points(start: np.ndarray, end: np.ndarray, radius: float, sides: int,
-                   roll: float) -> np.ndarray:
-    """(k, 3) float64 vertices of one capsule; its convex hull is the capsule."""
-    t = _TEMPLATES.get(sides)
+                   rings: int, roll: float) -> np.ndarray:
+    """(k, 3) float64 vertices of one capsule; its convex hull is the capsule: ``sides``
+    points around the axis on each of ``rings`` rings of latitude per hemisphere, from
+    the equator up in equal steps, and the poles."""
+    t = _TEMPLATES.get((sides, rings))
     if t is None:
-        t = _TEMPLATES[sides] = _template(sides)
+        t = _TEMPLATES[sides, rings] = _template(sides, rings)
     d = end - start
     length = float(np.linalg.norm(d))
     w = d / length if length > 1e-12 else np.array([0.0, 0.0, 1.0])
@@ -110,23 +167,24 @@ def _perpendiculars(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def capsules(seg: Segments, chord_error: float, roll: np.ndarray,
-             sides: np.ndarray | None = None, tolerance: float = 0.0) -> list[m3d.Manifold]:
+             facets: np.ndarray | None = None, tolerance: float = 0.0) -> list[m3d.Manifold]:
     """One manifold per segment, in order; each is an original (its own ID).
 
     roll : (n,) float64 angle of each capsule's ring about its axis, radians.
-    sides : (n,) int64 sides of each capsule; by default from ``chord_error``.
+    facets : (n, 2) int64 sides and rings of each capsule (:func:`facets_for`); by
+        default from ``chord_error``.
     tolerance : manifold3d's tolerance of each capsule (mm; 0: its own, about 1e-12
         of its size). A boolean's result keeps its inputs' largest tolerance and
         simplifies the vertices it makes at it: a union of capsules at the grid step
         collapses the slivers it makes as it makes them (mesh.collapse_slivers).
     """
-    if sides is None:
-        sides = sides_for(seg.radius, chord_error)
+    if facets is None:
+        facets = facets_for(seg.radius, chord_error)
     # as_original: manifold3d 4.0 gives every hull the same original ID (3.x gave each
     # its own), and the colours and the shared copies follow the IDs
-    made = (m3d.Manifold.hull_points(capsule_points(a, b, float(r), int(k), float(q)))
+    made = (m3d.Manifold.hull_points(capsule_points(a, b, float(r), int(n), int(k), float(q)))
             .as_original()
-            for a, b, r, k, q in zip(seg.start, seg.end, seg.radius, sides, roll))
+            for a, b, r, (n, k), q in zip(seg.start, seg.end, seg.radius, facets, roll))
     return [p.set_tolerance(tolerance) if tolerance > 0 else p for p in made]
 
 

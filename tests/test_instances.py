@@ -28,7 +28,7 @@ def _section(text: str):
     drawn = replace(drawn, radius=np.maximum(drawn.radius, TOL.min_radius))
     r = reduce.reduce(drawn, TOL.chord_error)
     shared = instances.find(instances.placements(s.lsystem.axiom, s.lsystem.grammar, n, drawn),
-                            r.segments, r.sides, r.span)
+                            r.segments, r.facets, r.span)
     return r, shared
 
 
@@ -68,7 +68,7 @@ def _assert_covers(r: reduce.Reduced, shared: instances.Shared) -> None:
                       + np.linalg.norm(a[match] - kept.end, axis=1))
     assert ends.max() < 1e-6
     assert np.array_equal(kept.radius[idx[match]], kept.radius)
-    assert np.array_equal(r.sides[idx[match]], r.sides)
+    assert np.array_equal(r.facets[idx[match]], r.facets)
     assert np.array_equal(kept.color[idx[match]], kept.color)
 
 
@@ -165,7 +165,7 @@ def test_only_plain_systems_without_cuts_are_shared(rules):
 def test_shared_union_is_the_flat_union_within_the_tolerance():
     r, shared = _section(paper_flower(4, 75, 0.4))
     roll = np.random.default_rng(3).uniform(0, 2 * np.pi, len(r.segments))
-    caps = solids.capsules(r.segments, TOL.chord_error, roll, r.sides)
+    caps = solids.capsules(r.segments, TOL.chord_error, roll, r.facets)
     flat = union.section(caps)
     mine = union.shared(shared, {int(i): caps[i] for i in shared.build})[0]
     assert mine.status() == m3d.Error.NoError and len(mine.decompose()) == 1
@@ -182,7 +182,7 @@ def test_a_flat_plant_is_cut_in_its_parts_to_the_solid_cut_whole():
     assert all(it.transform is None or union._keeps_z(it.transform) for it in shared.root)
     assert any(it.transform is not None for it in shared.root)
     caps = solids.capsules(r.segments.select(shared.build), TOL.chord_error,
-                           np.zeros(len(shared.build)), r.sides[shared.build])
+                           np.zeros(len(shared.build)), r.facets[shared.build])
     parts = dict(zip(shared.build.tolist(), caps))
     whole, no_cut = union.shared(shared, parts)
     box = np.asarray(whole.bounding_box())
@@ -216,7 +216,7 @@ def test_a_copy_that_changes_heights_is_not_cut_before_the_union():
     r, shared = _section(paper_flower(3, 75, 0.4))
     assert any(it.transform is not None for it in shared.root)
     caps = solids.capsules(r.segments.select(shared.build), TOL.chord_error,
-                           np.zeros(len(shared.build)), r.sides[shared.build])
+                           np.zeros(len(shared.build)), r.facets[shared.build])
     parts = dict(zip(shared.build.tolist(), caps))
     a = np.radians(20.0)
     tilt = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(a), -np.sin(a)], [0.0, np.sin(a), np.cos(a)]])
@@ -284,7 +284,7 @@ def test_every_triangle_names_the_capsule_it_lies_on():
     # triangles name the kept capsule they stand for, not the built one
     r, shared = _section(paper_flower(4, 75, 0.4))
     caps = solids.capsules(r.segments.select(shared.build), TOL.chord_error,
-                           np.zeros(len(shared.build)), r.sides[shared.build])
+                           np.zeros(len(shared.build)), r.facets[shared.build])
     ids = {p.original_id(): int(i) for i, p in zip(shared.build, caps)}
     placed = union.shared(shared, dict(zip(shared.build.tolist(), caps)))[0]
     mesh = from_manifold(placed, Sources(ids, r.segments))
@@ -295,7 +295,7 @@ def test_every_triangle_names_the_capsule_it_lies_on():
     # coplanar facets of two copies, which reach past the end of the one they name
     # (seen: 0.055 mm); a face naming the wrong capsule lies millimetres off
     assert np.all(off >= -1e-4) and np.all(off <= 2 * TOL.chord_error)
-    assert np.mean(off <= solids.facet_depth(r.segments.radius, r.sides)[mesh.source]) > 0.999
+    assert np.mean(off <= solids.facet_depth(r.segments.radius, r.facets)[mesh.source]) > 0.999
     assert len(np.unique(mesh.source)) > 0.9 * len(r.segments)  # not just the built ones
     assert set(canon.tolist()) <= set(shared.build.tolist())
     assert np.array_equal(canon[shared.build], shared.build)

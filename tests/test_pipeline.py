@@ -242,7 +242,7 @@ def test_products_of_a_mended_whole_are_made_while_it_is_measured(tmp_path, monk
     start, measure = pipeline._Products.start, pipeline.checks.measure
     capsules = pipeline.solids.capsules
     monkeypatch.setattr(pipeline.solids, "capsules",
-                        lambda seg, chord, roll, sides, tolerance: capsules(seg, chord, roll, sides))
+                        lambda seg, chord, roll, facets, tolerance: capsules(seg, chord, roll, facets))
 
     def starting(self, mesh, *args, **kwargs):
         events.append(("start", mesh))

@@ -75,7 +75,7 @@ def test_buried_capsules_are_dropped_and_the_union_is_unchanged():
     assert (len(r.segments), r.buried, r.absorbed, r.merged) == (2, 2, 0, 0)
     assert r.segments.end.tolist() == [[10, 0, 0], [5, 3, 0]]
     full = union.solidify(solids.capsules(s, 0.02, np.zeros(4))).volume()
-    kept = union.solidify(solids.capsules(r.segments, 0.02, np.zeros(2), r.sides)).volume()
+    kept = union.solidify(solids.capsules(r.segments, 0.02, np.zeros(2), r.facets)).volume()
     assert abs(full - kept) <= 1e-9 * full
 
 
@@ -127,10 +127,10 @@ def test_absorbing_keeps_the_solid_within_the_tolerance():
     r = reduce.reduce(seg, tol)
     assert r.absorbed >= 0.75 * (len(seg) - r.merged)  # the last twigs
     kept = union.solidify(solids.capsules(r.segments, tol, np.linspace(0, 6, len(r.segments)),
-                                          r.sides))
+                                          r.facets))
     shrunk = replace(seg, radius=seg.radius - tol)
     inner = union.solidify(solids.capsules(shrunk, tol, np.zeros(len(seg)),
-                                           np.full(len(seg), 24)))
+                                           np.full((len(seg), 2), [24, 6])))
     assert (inner - kept).volume() <= 1e-9 * kept.volume()
     v = np.asarray(kept.to_mesh64().vert_properties)[:, :3]
     d = seg.end - seg.start
@@ -158,7 +158,7 @@ def test_exact_reduction_keeps_the_union_volume_of_every_capsule(name, n):
     assert r.absorbed == 0 and len(r.segments) + r.merged + r.buried == len(seg)
     full = union.solidify(solids.capsules(seg, tol.chord_error, np.zeros(len(seg)))).volume()
     kept = union.solidify(solids.capsules(r.segments, tol.chord_error, np.zeros(len(r.segments)),
-                                          r.sides)).volume()
+                                          r.facets)).volume()
     assert abs(full - kept) <= 1e-6 * full
 
 
@@ -219,21 +219,23 @@ def test_overlap_counts_queried_in_halves_on_two_threads_are_the_same(monkeypatc
 
 
 def test_the_split_with_fewer_overlapping_capsules_wins_when_they_cost_more(tmp_path, monkeypatch):
-    # The paper's flower at n = 7 and 0.1 mm: eight-sided facets (the fewest triangles)
-    # keep the n = 6 twigs, 7,813 capsules per section with 216k overlapping pairs;
-    # ten-sided ones absorb them, 4,688 capsules: measured 20.8 s against 11.1 s.
+    # The paper's flower at n = 7 and 0.09 mm: eight-sided facets (the fewest triangles)
+    # keep the n = 6 twigs, 7,813 capsules per section; ten-sided ones absorb them,
+    # 4,688 capsules. (At 0.1 mm, where this was measured as 20.8 s against 11.1 s,
+    # the caps' exact depth now lets them absorb more, 1,563 kept, with fewer
+    # triangles as well.)
     from fabricate import spec
     from conftest import paper_flower
     path = tmp_path / "f.toml"
     path.write_text(paper_flower(7, 75.0, 0.4, copies=6))
     seg = _segments(spec.load(path))
     seg = replace(seg, radius=np.maximum(seg.radius, 0.225))
-    r = reduce.reduce(seg, 0.1)
-    assert (len(r.segments), r.facet_share, int(r.sides.max())) == (4688, 0.45, 10)
+    r = reduce.reduce(seg, 0.09)
+    assert (len(r.segments), r.facet_share, int(r.facets[:, 0].max())) == (4688, 0.45, 10)
     monkeypatch.setattr(reduce, "FACET_SHARES", (1.0,))
-    coarse = reduce.reduce(seg, 0.1)  # what the fewest triangles would have chosen
+    coarse = reduce.reduce(seg, 0.09)  # what the fewest triangles would have chosen
     assert len(coarse.segments) == 7813
-    assert solids.triangle_count(coarse.sides).sum() < solids.triangle_count(r.sides).sum()
+    assert solids.triangle_count(coarse.facets).sum() < solids.triangle_count(r.facets).sum()
 
 
 def test_span_names_the_first_and_last_drawn_segment_of_each_kept_capsule():
@@ -271,7 +273,7 @@ def test_no_share_is_chosen_whose_facets_the_largest_hull_cannot_keep(monkeypatc
                [[40, 0, 0]] + [[1.2 + 0.3 * i, 0.002, 0] for i in range(k)], radius=15.0)
     r = reduce.reduce(s, 0.005)
     assert (len(r.segments), r.facet_share) == (k + 1, 1.0)
-    assert np.all(solids.facet_depth(r.segments.radius, r.sides) <= r.facet_share * 0.005)
+    assert np.all(solids.facet_depth(r.segments.radius, r.facets) <= r.facet_share * 0.005)
 
 
 def _point_segment_distance(p, a, b):

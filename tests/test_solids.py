@@ -4,7 +4,8 @@ import manifold3d as m3d
 import numpy as np
 import pytest
 
-from fabricate.solids import capsule_points, capsules, sides_for
+from fabricate import solids
+from fabricate.solids import capsule_points, capsules, facets_for, sides_for
 from fabricate.segments import Segments
 
 
@@ -14,6 +15,17 @@ def seg_of(starts, ends, radius):
                     np.zeros(n, np.int64), np.zeros(n, np.int64))
 
 
+def _hull_depth(sides, rings, r=1.0):
+    """How deep the facets of scipy's hull of a capsule's points cut into the round
+    capsule: r less the least distance from the axis segment to a facet plane."""
+    from scipy.spatial import ConvexHull
+
+    a, b = np.zeros(3), np.array([0.0, 0.0, 3.0])
+    h = ConvexHull(capsule_points(a, b, r, sides, rings, 0.0))
+    n, d = h.equations[:, :3], -h.equations[:, 3]
+    return r - float(np.min(d - np.maximum(n @ a, n @ b)))
+
+
 @pytest.mark.parametrize("r, tol", [(0.3, 0.02), (1.0, 0.02), (5.0, 0.01)])
 def test_sides_keep_chord_error_within_tolerance(r, tol):
     n = int(sides_for(np.array([r]), tol)[0])
@@ -21,8 +33,43 @@ def test_sides_keep_chord_error_within_tolerance(r, tol):
     assert n == 8 or r * (1 - math.cos(math.pi / (n - 1)) ** 2) > tol  # no more sides than needed
 
 
+@pytest.mark.parametrize("r, tol", [(0.4, 0.05), (0.4, 0.2), (0.3, 0.02), (1.0, 0.02),
+                                    (5.0, 0.01), (0.8, 0.05)])
+def test_rings_are_the_fewest_that_keep_the_caps_within_tolerance(r, tol):
+    # scipy's hulls of the points, not our sums
+    sides, rings = (int(x) for x in facets_for(np.array([r]), tol)[0])
+    assert sides == int(sides_for(np.array([r]), tol)[0])
+    assert _hull_depth(sides, rings, r) <= tol
+    assert rings == 1 or _hull_depth(sides, rings - 1, r) > tol
+    assert solids.facet_depth([r], [[sides, rings]])[0] == pytest.approx(
+        _hull_depth(sides, rings, r), abs=1e-12)
+
+
+def test_a_strand_04_mm_thick_at_005_mm_takes_two_rings_not_three():
+    # the caps' trapezoids, not a bound on them: 0.0497 mm deep with 2 rings on 9 sides
+    assert facets_for(np.array([0.4]), 0.05).tolist() == [[9, 2]]
+    cap = capsules(seg_of([[0, 0, 0]], [[5, 1, 0]], 0.4), 0.05, np.zeros(1))[0]
+    assert cap.num_tri() == solids.triangle_count([[9, 2]])[0] == 72
+
+
+@pytest.mark.parametrize("sides, rings", [(8, 1), (9, 2), (12, 3), (31, 8), (64, 16)])
+def test_triangle_counts_and_depths_are_those_of_the_hull(sides, rings):
+    seg = seg_of([[0, 0, 0]], [[2, -1, 3]], 1.0)
+    cap = capsules(seg, 0.05, np.array([0.7]), np.array([[sides, rings]]))[0]
+    assert cap.num_tri() == solids.triangle_count([[sides, rings]])[0]
+    assert solids.facet_depth([2.0], [[sides, rings]])[0] == pytest.approx(
+        2.0 * _hull_depth(sides, rings), abs=1e-12)
+
+
+def test_the_finest_tolerance_is_that_of_the_finest_hull():
+    depth = solids.facet_depth([1.0], [[solids.MAX_SIDES, solids.MAX_RINGS]])[0]
+    assert solids.finest_tolerance(7.0) == pytest.approx(7.0 * depth, rel=1e-12)
+    assert facets_for(np.array([7.0]), 1e-6).tolist() == [[solids.MAX_SIDES, solids.MAX_RINGS]]
+
+
 # 5 mm at 0.005 mm takes 100 sides: past the 96 that clipped it before
-@pytest.mark.parametrize("r, tol", [(0.3, 0.02), (1.0, 0.02), (5.0, 0.01), (5.0, 0.005)])
+@pytest.mark.parametrize("r, tol", [(0.3, 0.02), (1.0, 0.02), (5.0, 0.01), (5.0, 0.005),
+                                    (0.4, 0.05), (0.4, 0.2)])
 def test_capsule_surface_is_within_tolerance_of_the_round_capsule(r, tol):
     # Every facet plane of the hull is at least r - tol from the axis segment, so the
     # polytope holds the round capsule shrunk by tol (and lies inside the round one).
@@ -50,7 +97,7 @@ def test_capsule_is_close_to_the_round_capsule():
 
 def test_capsule_points_lie_on_the_round_capsule():
     a, b, r = np.array([1.0, 2, 3]), np.array([4.0, -1, 5]), 0.7
-    p = capsule_points(a, b, r, 12, 0.3)
+    p = capsule_points(a, b, r, 12, 3, 0.3)
     d = b - a
     t = np.clip((p - a) @ d / (d @ d), 0, 1)
     dist = np.linalg.norm(p - (a + t[:, None] * d), axis=1)
@@ -84,8 +131,8 @@ def test_capsules_at_a_tolerance_are_the_same_capsules_and_their_union_keeps_it(
         off = rng.normal(size=3) * 3e-5
         seg = seg_of([[0, 0, 0], off], [[10, 0, 0], [10, 0, 0] + off + rng.normal(size=3) * 3e-5],
                      1.0)
-        roll, sides = rng.uniform(0, 2 * math.pi, 2), np.array([12, 12])
-        own, at = capsules(seg, 0.05, roll, sides), capsules(seg, 0.05, roll, sides, GRID)
+        roll, facets = rng.uniform(0, 2 * math.pi, 2), np.array([[12, 3], [12, 3]])
+        own, at = capsules(seg, 0.05, roll, facets), capsules(seg, 0.05, roll, facets, GRID)
         for p, q in zip(own, at):
             assert np.array_equal(np.asarray(p.to_mesh64().vert_properties),
                                   np.asarray(q.to_mesh64().vert_properties))
