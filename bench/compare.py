@@ -5,9 +5,10 @@
 Figures: the paper's system (F -> F[+F]F[-F]F, 30°, six sections, step_scale 1/3,
 radius 0.4 mm, 150 mm across) at n = 1..max-n; the paper's 3D tree
 (samples/seed-tree, n = 5); two ABOP plants without symmetry (samples/abop-1.25-bush,
-n = 7, 3D; samples/abop-1.24a, n = 6). Each method builds the same segments (thickened
-to prusa-mk4's minimum feature) in a fresh process, with a time cap; a method that
-hit the cap is not run on larger figures of the same series:
+n = 7, 3D; samples/abop-1.24a, n = 6). Each method builds the same segments (scaled to
+the spec's print size and thickened to prusa-mk4's minimum feature, as the build does)
+in a fresh process, with a time cap; a method that hit the cap is not run on larger
+figures of the same series. Only fabricate builds the bush's leaves (polygons):
 
   fabricate      the whole `fabricate build` command (verified STL, 3MF, PNG, report)
   manifold-raw   one batched manifold3d union of every capsule (12-sided, no reduction)
@@ -17,7 +18,8 @@ hit the cap is not run on larger figures of the same series:
 
 Prints wall time, peak memory and output triangles, and the ratio to fabricate;
 writes bench/results/compare.md, compare.csv and compare.png (time against raw
-segments, log-log).
+segments, log-log). With ``--keep``, the rows of figures left out by ``--figures``
+are kept from the last run's compare.csv.
 """
 
 from __future__ import annotations
@@ -60,7 +62,9 @@ from fabricate.segments import radial_copies
 from dataclasses import replace
 s = spec.load({spec!r}).with_iterations({n})
 mods, n = pipeline.derive(s)
-seg, _ = turtle.interpret(mods, s.turtle, s.lsystem.angle, n)
+seg, poly = turtle.interpret(mods, s.turtle, s.lsystem.angle, n)
+if s.size > 0:  # scaled to print.size as the build scales it, then thickened alike
+    seg = seg.scaled(pipeline.fit_scale(seg, poly, s.copies, s.size, 0.225))
 seg = radial_copies(seg, s.copies)
 seg = replace(seg, radius=np.maximum(seg.radius, 0.225))  # prusa-mk4's minimum feature
 method = {method!r}
@@ -162,7 +166,11 @@ def main() -> None:
     ap.add_argument("--cap", type=float, default=120.0, help="seconds per run")
     ap.add_argument("--methods", default=",".join(METHODS))
     ap.add_argument("--figures", default="flower,seed-tree,abop-1.25-bush,abop-1.24a")
+    ap.add_argument("--keep", action="store_true",
+                    help="keep the last run's rows of the figures not run now")
     args = ap.parse_args()
+    out = ROOT / "bench" / "results"
+    kept = kept_rows(out / "compare.csv", args.figures.split(",")) if args.keep else []
     methods = [m for m in args.methods.split(",")
                if m != "openscad" or shutil.which("openscad")]
     rows = []
@@ -193,7 +201,8 @@ def main() -> None:
                        "ratio": (r["wall"] / fab) if (r["wall"] and fab) else None}
                 rows.append(row)
                 print(json.dumps(row), flush=True)
-    out = ROOT / "bench" / "results"
+    order = [name for name, _, _ in FIGURES]
+    rows = sorted(kept + rows, key=lambda r: (order.index(r["figure"]), r["n"]))
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "compare.csv", "w", newline="") as fh:
         wr = csv.DictWriter(fh, fieldnames=["figure", "n", "segments", "method", "wall", "peak",
@@ -220,6 +229,18 @@ def main() -> None:
     (out / "compare.md").write_text("\n".join(lines) + "\n")
     plot([r for r in rows if r["figure"] == "flower"], out / "compare.png")
     print("\n".join(lines))
+
+
+def kept_rows(path: Path, figures: list[str]) -> list[dict]:
+    """The rows of ``path`` (a compare.csv) of figures not in ``figures``, typed as run."""
+    if not path.exists():
+        return []
+    with open(path, newline="") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["figure"] not in figures]
+    number = {"n": int, "segments": int, "triangles": int, "wall": float, "peak": float,
+              "ratio": float}
+    return [{k: (number[k](v) if v and k in number else (v or None) if k in number else v)
+             for k, v in r.items()} for r in rows]
 
 
 def plot(rows: list[dict], path: Path) -> None:
