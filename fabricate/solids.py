@@ -51,8 +51,8 @@ def facets_for(radius: np.ndarray, chord_error: float) -> np.ndarray:
     the sides where none fewer do).
 
     The bound that sets the sides is loose for the caps: two rings on 9 sides keep a
-    strand 0.4 mm thick within 0.05 mm (0.0497 mm deep) with 72 triangles, not the
-    108 of three. Fewer sides with more rings, the fewest triangles there, made more
+    strand of radius 0.4 mm within 0.05 mm (0.0497 mm deep) with 72 triangles, not
+    the 108 of three. Fewer sides with more rings, the fewest triangles there, made more
     triangles after the union (the seed tree at n = 5: 1-7 % more over six roll seeds).
 
     radius : (n,) float64 -> (n, 2) int64: sides and rings (see :func:`capsule_points`).
