@@ -239,8 +239,9 @@ def kept_rows(path: Path, figures: list[str]) -> list[dict]:
         rows = [r for r in csv.DictReader(fh) if r["figure"] not in figures]
     number = {"n": int, "segments": int, "triangles": int, "wall": float, "peak": float,
               "ratio": float}
-    return [{k: (number[k](v) if v and k in number else (v or None) if k in number else v)
-             for k, v in r.items()} for r in rows]
+    # a number left empty was None when written (a capped or skipped run)
+    return [{k: v if k not in number else number[k](v) if v else None for k, v in r.items()}
+            for r in rows]
 
 
 def plot(rows: list[dict], path: Path) -> None:
