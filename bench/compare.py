@@ -8,7 +8,7 @@ radius 0.4 mm, 150 mm across) at n = 1..max-n; the paper's 3D tree
 n = 7, 3D; samples/abop-1.24a, n = 6). Each method builds the same segments (scaled to
 the spec's print size and thickened to prusa-mk4's minimum feature, as the build does)
 in a fresh process, with a time cap; a method that hit the cap is not run on larger
-figures of the same series. Only fabricate builds the bush's leaves (polygons):
+figures of the same series. Every method builds the bush's leaves as the build's plates:
 
   fabricate      the whole `fabricate build` command (verified STL, 3MF, PNG, report)
   manifold-raw   one batched manifold3d union of every capsule (12-sided, no reduction)
@@ -57,22 +57,30 @@ copies = 6
 WORKER = r'''
 import json, sys, numpy as np
 sys.path.insert(0, {root!r})
-from fabricate import spec, pipeline, turtle
-from fabricate.segments import radial_copies
+from fabricate import spec, pipeline, solids, turtle
+from fabricate.segments import radial_copies, radial_polygons
 from dataclasses import replace
 s = spec.load({spec!r}).with_iterations({n})
 mods, n = pipeline.derive(s)
 seg, poly = turtle.interpret(mods, s.turtle, s.lsystem.angle, n)
 if s.size > 0:  # scaled to print.size as the build scales it, then thickened alike
-    seg = seg.scaled(pipeline.fit_scale(seg, poly, s.copies, s.size, 0.225))
+    f = pipeline.fit_scale(seg, poly, s.copies, s.size, 0.225)
+    seg, poly = seg.scaled(f), poly.scaled(f)
 seg = radial_copies(seg, s.copies)
 seg = replace(seg, radius=np.maximum(seg.radius, 0.225))  # prusa-mk4's minimum feature
+# the leaves as the build's plates (two minimum features thick): (k, 3) corners, (t, 3)
+# triangles counter-clockwise from outside
+plates = [(np.asarray(m.vert_properties, dtype=float)[:, :3], np.asarray(m.tri_verts))
+          for m in (p.to_mesh() for p in solids.plates(radial_polygons(poly, s.copies),
+                                                     pipeline.PLATE_FEATURES * 2.0 * 0.225)[0])]
 method = {method!r}
 if method == "manifold-raw":
     import manifold3d as m3d
     S = np.asarray(m3d.Manifold.sphere(1.0, 12).to_mesh().vert_properties)[:, :3].astype(float)
     caps = [m3d.Manifold.hull_points(np.vstack([S * r + a, S * r + b]))
             for a, b, r in zip(seg.start, seg.end, seg.radius)]
+    caps += [m3d.Manifold(m3d.Mesh(vert_properties=v.astype(np.float32),
+                                   tri_verts=f.astype(np.uint32))) for v, f in plates]
     out = m3d.Manifold.batch_boolean(caps, m3d.OpType.Add)
     tris = out.num_tri()
 elif method == "trimesh":
@@ -84,6 +92,7 @@ elif method == "trimesh":
         c.apply_transform(trimesh.geometry.align_vectors([0, 0, 1], d / L) if L > 0 else np.eye(4))
         c.apply_translation((a + b) / 2)
         caps.append(c)
+    caps += [trimesh.Trimesh(v, f, process=False) for v, f in plates]
     out = trimesh.boolean.union(caps, engine="manifold")
     tris = len(out.faces)
 elif method == "pythonscad":
@@ -91,6 +100,8 @@ elif method == "pythonscad":
     caps = [ps.hull(ps.sphere(float(r), fn=12).translate([float(x) for x in a]),
                     ps.sphere(float(r), fn=12).translate([float(x) for x in b]))
             for a, b, r in zip(seg.start, seg.end, seg.radius)]
+    # OpenSCAD's faces run clockwise seen from outside
+    caps += [ps.polyhedron(v.tolist(), f[:, ::-1].tolist()) for v, f in plates]
     ps.export(ps.union(caps), sys.argv[1])
     import trimesh
     tris = len(trimesh.load(sys.argv[1]).faces)
@@ -100,6 +111,8 @@ elif method == "openscad-scad":
         lines.append("hull(){{translate([%.9g,%.9g,%.9g]) sphere(r=%.9g,$fn=12); "
                      "translate([%.9g,%.9g,%.9g]) sphere(r=%.9g,$fn=12);}}"
                      % tuple(float(x) for x in (*a, r, *b, r)))
+    for v, f in plates:
+        lines.append("polyhedron(points=%s, faces=%s);" % (v.tolist(), f[:, ::-1].tolist()))
     lines.append("}}")
     open(sys.argv[1], "w").write("\n".join(lines))
     tris = 0
