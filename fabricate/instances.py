@@ -108,13 +108,9 @@ def placements(axiom: str, grammar: Grammar, iterations: int,
                drawn: Segments) -> Placements | None:
     """The placements of the derivation of ``axiom`` by ``grammar`` that drew ``drawn``
     (the turtle's segments of one section, in drawing order), or None where nothing
-    can be shared: the grammar must be plain (D0L) and the derived string free of
-    ``%`` (a cut changes which of a substring's segments are drawn)."""
-    succ = {r.predecessor.symbol: r.successor_text for r in grammar.rules}
-    if not grammar.plain or "%" in axiom or any("%" in t for t in succ.values()):
-        return None
-    tree = _tree(axiom, succ, iterations)
-    if tree is None or tree.s1[0] != len(drawn):
+    can be shared (:func:`_plain_tree`)."""
+    tree = _plain_tree(axiom, grammar, iterations, len(drawn))
+    if tree is None:
         return None
     groups = []
     order = np.lexsort((tree.s0[1:], tree.key[1:])) + 1
@@ -128,6 +124,32 @@ def placements(axiom: str, grammar: Grammar, iterations: int,
         points = np.concatenate([drawn.start[at], drawn.end[at]], axis=1)  # (g, 2q, 3)
         groups.append(_Group(nodes, points, _fit(points[0], points)))
     return Placements(tree, tuple(groups))
+
+
+def regions(axiom: str, grammar: Grammar, iterations: int, drawn: int) -> np.ndarray | None:
+    """(drawn,) int64 the deepest placement of each of the ``drawn`` segments the
+    derivation draws, or None where :func:`placements` finds none.
+
+    Segments merged only within a region (reduce.reduce) keep each placement's
+    capsules its own: a trunk merged across the placements along it (ABOP 1.24c's
+    F -> FF...) made them differ, and 797 of its 2,642 capsules were unioned one by
+    one (5.8 s; merged within regions 18 of 2,890, 3.8 s).
+    """
+    tree = _plain_tree(axiom, grammar, iterations, drawn)
+    return None if tree is None else _deepest(tree)
+
+
+def _plain_tree(axiom: str, grammar: Grammar, iterations: int, drawn: int) -> _Tree | None:
+    """The derivation's :class:`_Tree`, or None where it cannot be shared: the grammar
+    must be plain (D0L), the derived string free of ``%`` (a cut changes which of a
+    substring's segments are drawn), and the tree draw ``drawn`` segments."""
+    succ = {r.predecessor.symbol: r.successor_text for r in grammar.rules}
+    if not grammar.plain or "%" in axiom or any("%" in t for t in succ.values()):
+        return None
+    tree = _tree(axiom, succ, iterations)
+    if tree is None or tree.s1[0] != drawn:
+        return None
+    return tree
 
 
 def find(placed: Placements | None, kept: Segments, facets: np.ndarray,
@@ -306,12 +328,17 @@ def _tree(axiom: str, succ: dict[str, str], n: int) -> _Tree | None:
     return _Tree(*(np.asarray(a, dtype=np.int64) for a in (key, s0, s1, parent)))
 
 
-def _owners(tree: _Tree, span: np.ndarray) -> np.ndarray:
-    """(m,) int64 the deepest placement that holds every drawn segment of each capsule."""
+def _deepest(tree: _Tree) -> np.ndarray:
+    """(s,) int64 the deepest placement that draws each drawn segment."""
     deepest = np.zeros(int(tree.s1[0]), dtype=np.int64)
     for node in range(1, len(tree.key)):  # parents first: children overwrite them
         deepest[tree.s0[node]:tree.s1[node]] = node
-    owner = deepest[span[:, 0]] if len(span) else np.zeros(0, np.int64)
+    return deepest
+
+
+def _owners(tree: _Tree, span: np.ndarray) -> np.ndarray:
+    """(m,) int64 the deepest placement that holds every drawn segment of each capsule."""
+    owner = _deepest(tree)[span[:, 0]] if len(span) else np.zeros(0, np.int64)
     out = tree.s1[owner] <= span[:, 1]
     while out.any():
         owner[out] = tree.parent[owner[out]]

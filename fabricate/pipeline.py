@@ -35,6 +35,10 @@ MAX_MODULES = 20_000_000
 MAX_SEGMENTS = 2_000_000
 # ... and one left with more capsules than this once reduced (the union's cost).
 MAX_CAPSULES = 60_000
+# A shared plan that unions more capsules one by one than these (a count, and a share
+# of the kept ones) is made again with runs merged within placements only.
+LONE_CAPSULES = 64
+LONE_SHARE = 0.05
 # Re-rolling the capsules whose faces came out self-intersecting (see solids.py).
 MAX_ATTEMPTS = 6
 # ... of which the first ones may union shared sub-structures once each (instances.py).
@@ -191,9 +195,13 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
             placed = pool.submit(instances.placements, spec.lsystem.axiom,
                                  spec.lsystem.grammar, iterations, base) if sharing else None
             plan_r = reduce.reduce(base, tol.chord_error)
-            reduced = plan_r.segments
             shared = None if placed is None else instances.find(
-                placed.result(), reduced, plan_r.facets, plan_r.span)
+                placed.result(), plan_r.segments, plan_r.facets, plan_r.span)
+            if shared is not None and len(shared.build) > max(
+                    LONE_CAPSULES, LONE_SHARE * len(plan_r.segments)):
+                plan_r, shared = _merged_within_placements(spec, iterations, base, tol,
+                                                           placed.result(), plan_r, shared)
+            reduced = plan_r.segments
     if len(reduced) * spec.copies > MAX_CAPSULES:
         raise SpecError(f"lsystem.iterations: the figure keeps {len(reduced) * spec.copies:,} "
                         f"capsules after reduction, more than the limit of {MAX_CAPSULES:,}; "
@@ -494,6 +502,28 @@ def _threemf(spec: Spec, mesh: Mesh, tri_color: np.ndarray, palette: list[tuple[
         return export.threemf_parts_bytes([m for _, m in parts], [k for k, _ in parts],
                                           spec.palette, spec.name, meta, thumb)
     return export.threemf_bytes(mesh, spec.name, meta, tri_color, palette, thumb)
+
+
+def _merged_within_placements(spec: Spec, iterations: int, base: Segments, tol: Tolerances,
+                              placed: instances.Placements, plan_r: reduce.Reduced,
+                              shared: instances.Shared
+                              ) -> tuple[reduce.Reduced, instances.Shared]:
+    """``base`` reduced again with runs merged only within placements (instances.regions),
+    and its shared plan, where that unions fewer capsules one by one than ``shared``
+    does; else ``plan_r`` and ``shared``. Runs merged across the placements along them
+    (ABOP 1.24b and c's trunks, F -> FF...) make those placements differ: 1.24c then
+    unioned 797 of its 2,642 capsules one by one (5.8 s; merged within, 18 of 2,890 and
+    3.8 s). Not always: cut at every placement, runs absorb fewer twigs (the flower at
+    n = 7 kept 15,625 capsules a section instead of 7,813)."""
+    region = instances.regions(spec.lsystem.axiom, spec.lsystem.grammar, iterations, len(base))
+    if region is None:
+        return plan_r, shared
+    within = reduce.reduce(base, tol.chord_error, region=region)
+    again = instances.find(placed, within.segments, within.facets, within.span)
+    if again is None or len(again.build) >= len(shared.build) \
+            or len(within.segments) * spec.copies > MAX_CAPSULES:
+        return plan_r, shared
+    return within, again
 
 
 def check_faceting(seg: Segments, chord_error: float) -> None:

@@ -43,9 +43,10 @@ def merge_collinear(seg: Segments) -> Segments:
     return _merge(seg)[0]
 
 
-def _merge(seg: Segments) -> tuple[Segments, np.ndarray]:
+def _merge(seg: Segments, region: np.ndarray | None = None) -> tuple[Segments, np.ndarray]:
     """:func:`merge_collinear`, and (m, 2) int64: the first and last of the drawn
-    segments each merged one covers (indices into ``seg``)."""
+    segments each merged one covers (indices into ``seg``). With ``region`` (n,) int64,
+    only segments of the same region are merged."""
     n = len(seg)
     if n < 2:
         return seg, np.repeat(np.arange(n, dtype=np.int64)[:, None], 2, axis=1)
@@ -63,7 +64,8 @@ def _merge(seg: Segments) -> tuple[Segments, np.ndarray]:
     foot = seg.start - ta[:, None] * u
     qd = np.round(u / _ANGLE_EPS).astype(np.int64)
     qf = np.round(foot / _OFFSET_EPS).astype(np.int64)
-    keys = np.column_stack([qd, qf, seg.radius.view(np.int64)])
+    keys = np.column_stack([qd, qf, seg.radius.view(np.int64)]
+                           + ([np.asarray(region, dtype=np.int64)] if region is not None else []))
 
     lo_t = np.minimum(ta, tb)
     hi_t = np.maximum(ta, tb)
@@ -152,8 +154,13 @@ class Reduced:
     span: np.ndarray
 
 
-def reduce(seg: Segments, tolerance: float, exact: bool = False) -> Reduced:
+def reduce(seg: Segments, tolerance: float, exact: bool = False,
+           region: np.ndarray | None = None) -> Reduced:
     """Merge collinear runs, then remove the capsules kept capsules contain.
+
+    ``region`` (n,) int64: merge only segments of the same region (instances.regions:
+    a run merged across placements of a sub-structure makes them differ, and each is
+    then unioned capsule by capsule).
 
     Capsule i (a, b, r_i) lies in the polygonal capsule j when both of i's end
     points are within ``r_j - depth_j - r_i`` of j's axis, where depth_j is how
@@ -166,7 +173,7 @@ def reduce(seg: Segments, tolerance: float, exact: bool = False) -> Reduced:
     ``exact``. A capsule is only removed into a fatter, or equally fat and longer,
     capsule that is itself kept, so no two remove each other.
     """
-    merged, span = _merge(seg)
+    merged, span = _merge(seg, region)
     n = len(merged)
     r = merged.radius
     shares = (1.0,) if exact else FACET_SHARES

@@ -134,6 +134,48 @@ def test_trunks_merged_across_placements_are_built_once():
     _assert_covers(r, shared)
 
 
+TRUNKS = ('[lsystem]\naxiom = "F"\niterations = 3\nangle = 22.5\n'
+          'rules = ["F -> FF-[-F+F+F]+[+F-F-F]"]\n'
+          "[turtle]\nstep = 1\nradius = 0.3\nheading = [0, 1, 0]\nup = [0, 0, 1]\n"
+          "[print]\nsize = 60\n")
+
+
+def test_regions_are_the_deepest_placement_of_each_drawn_segment():
+    # F -> FF...: at n = 2 the axiom's F (placement 1) draws F^1 F^1 then two branches
+    # of three F^1, each F^1 a placement of 8 segments (2 to 9) deeper than it
+    s = spec.loads(TRUNKS.replace("iterations = 3", "iterations = 2"))
+    mods, n = pipeline.derive(s)
+    drawn, _ = turtle.interpret(mods, s.turtle, s.lsystem.angle, n)
+    region = instances.regions(s.lsystem.axiom, s.lsystem.grammar, n, len(drawn))
+    assert len(drawn) == 64 and region.tolist() == np.repeat(np.arange(2, 10), 8).tolist()
+    assert instances.regions(s.lsystem.axiom, s.lsystem.grammar, n, 63) is None
+
+
+def test_runs_merged_within_placements_let_trunk_placements_be_copies(tmp_path):
+    # merged across placements, the trunks make F^k's placements differ, and most of
+    # them are unioned capsule by capsule; merged within, they are copies again. The
+    # build takes the plan with fewer capsules unioned one by one, and the solid stays
+    # within the tolerance of the other plan's
+    s = spec.loads('name = "trunks"\n' + TRUNKS)
+    mods, n = pipeline.derive(s)
+    drawn, _ = turtle.interpret(mods, s.turtle, s.lsystem.angle, n)
+    drawn = drawn.scaled(pipeline.fit_scale(drawn, _, 1, 60, TOL.min_radius))
+    drawn = replace(drawn, radius=np.maximum(drawn.radius, TOL.min_radius))
+    placed = instances.placements(s.lsystem.axiom, s.lsystem.grammar, n, drawn)
+    across = reduce.reduce(drawn, TOL.chord_error)
+    within = reduce.reduce(drawn, TOL.chord_error, region=instances.regions(
+        s.lsystem.axiom, s.lsystem.grammar, n, len(drawn)))
+    lone = [len(instances.find(placed, r.segments, r.facets, r.span).build)
+            for r in (across, within)]
+    assert lone[1] * 4 < lone[0] and lone[0] > pipeline.LONE_CAPSULES
+    _assert_covers(within, instances.find(placed, within.segments, within.facets, within.span))
+    b = pipeline.build(s, profiles.load("prusa-mk4"), tmp_path)
+    assert b.report["shared"]["capsules_built"] == lone[1]
+    assert b.report["capsules"] == len(within.segments)
+    stl = trimesh.load(tmp_path / "trunks.stl")
+    assert stl.is_watertight and stl.is_volume and len(stl.split(only_watertight=False)) == 1
+
+
 def test_tropism_bends_placements_apart_and_the_plan_still_covers():
     # tropism turns every segment towards the ground by an amount that depends on its
     # absolute heading: placements are no longer rigid copies of each other

@@ -29,6 +29,16 @@ def test_branch_point_still_merges_the_straight_line_but_keeps_the_branch():
     assert sorted(map(tuple, m.end.tolist())) == [(1, 1, 0), (2, 0, 0)]
 
 
+def test_a_run_is_merged_only_within_each_region():
+    s = seg_of([[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0]],
+               [[1, 0, 0], [2, 0, 0], [3, 0, 0], [4, 0, 0]])
+    r = reduce.reduce(s, 0.0, exact=True, region=np.array([4, 4, 7, 7]))
+    assert sorted(map(tuple, np.column_stack([r.segments.start[:, 0], r.segments.end[:, 0]])
+                      .tolist())) == [(0, 2), (2, 4)]
+    assert r.span.tolist() == [[0, 1], [2, 3]] and r.merged == 2
+    assert len(reduce.reduce(s, 0.0, exact=True).segments) == 1
+
+
 def test_duplicates_and_hidden_collinear_segments_are_absorbed():
     # F[F]F-like: the same segment twice, and one inside a longer one.
     s = seg_of([[0, 0, 0], [1, 0, 0], [1, 0, 0], [0.2, 0, 0], [5, 0, 0]],
