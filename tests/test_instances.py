@@ -151,7 +151,7 @@ def test_regions_are_the_deepest_placement_of_each_drawn_segment():
     assert instances.regions(s.lsystem.axiom, s.lsystem.grammar, n, 63) is None
 
 
-def test_runs_merged_within_placements_let_trunk_placements_be_copies(tmp_path):
+def test_runs_merged_within_placements_let_trunk_placements_be_copies(tmp_path, monkeypatch):
     # merged across placements, the trunks make F^k's placements differ, and most of
     # them are unioned capsule by capsule; merged within, they are copies again. The
     # build takes the plan with fewer capsules unioned one by one, and the solid stays
@@ -174,6 +174,13 @@ def test_runs_merged_within_placements_let_trunk_placements_be_copies(tmp_path):
     assert b.report["capsules"] == len(within.segments)
     stl = trimesh.load(tmp_path / "trunks.stl")
     assert stl.is_watertight and stl.is_volume and len(stl.split(only_watertight=False)) == 1
+    # both solids lie between the round capsules shrunk by the tolerance and the round
+    # ones; they differ only where the pieces' facets meet (1.4e-4 of the volume here)
+    monkeypatch.setattr(pipeline, "LONE_CAPSULES", 10 ** 9)
+    whole = pipeline.build(s, profiles.load("prusa-mk4"), tmp_path / "across")
+    assert whole.report["shared"]["capsules_built"] == lone[0]
+    gap = abs(whole.report["volume_mm3"] - b.report["volume_mm3"])
+    assert gap <= TOL.chord_error * stl.area and gap <= 1e-3 * whole.report["volume_mm3"]
 
 
 def test_tropism_bends_placements_apart_and_the_plan_still_covers():
