@@ -57,22 +57,23 @@ copies = 6
 WORKER = r'''
 import json, sys, numpy as np
 sys.path.insert(0, {root!r})
-from fabricate import spec, pipeline, solids, turtle
+from fabricate import spec, pipeline, profiles, solids, turtle
 from fabricate.segments import radial_copies, radial_polygons
 from dataclasses import replace
+tol = profiles.Tolerances.from_profile(profiles.load("prusa-mk4"))
 s = spec.load({spec!r}).with_iterations({n})
 mods, n = pipeline.derive(s)
 seg, poly = turtle.interpret(mods, s.turtle, s.lsystem.angle, n)
 if s.size > 0:  # scaled to print.size as the build scales it, then thickened alike
-    f = pipeline.fit_scale(seg, poly, s.copies, s.size, 0.225)
+    f = pipeline.fit_scale(seg, poly, s.copies, s.size, tol.min_radius)
     seg, poly = seg.scaled(f), poly.scaled(f)
 seg = radial_copies(seg, s.copies)
-seg = replace(seg, radius=np.maximum(seg.radius, 0.225))  # prusa-mk4's minimum feature
-# the leaves as the build's plates (two minimum features thick): (k, 3) corners, (t, 3)
-# triangles counter-clockwise from outside
+seg = replace(seg, radius=np.maximum(seg.radius, tol.min_radius))
+# the leaves as the build's plates: (k, 3) corners, (t, 3) triangles counter-clockwise
+# from outside
 plates = [(np.asarray(m.vert_properties, dtype=float)[:, :3], np.asarray(m.tri_verts))
           for m in (p.to_mesh() for p in solids.plates(radial_polygons(poly, s.copies),
-                                                     pipeline.PLATE_FEATURES * 2.0 * 0.225)[0])]
+                                                     pipeline.plate_thickness(tol))[0])]
 method = {method!r}
 if method == "manifold-raw":
     import manifold3d as m3d

@@ -108,9 +108,13 @@ def placements(axiom: str, grammar: Grammar, iterations: int,
                drawn: Segments) -> Placements | None:
     """The placements of the derivation of ``axiom`` by ``grammar`` that drew ``drawn``
     (the turtle's segments of one section, in drawing order), or None where nothing
-    can be shared (:func:`_plain_tree`)."""
-    tree = _plain_tree(axiom, grammar, iterations, len(drawn))
-    if tree is None:
+    can be shared: the grammar must be plain (D0L) and the derived string free of
+    ``%`` (a cut changes which of a substring's segments are drawn)."""
+    succ = {r.predecessor.symbol: r.successor_text for r in grammar.rules}
+    if not grammar.plain or "%" in axiom or any("%" in t for t in succ.values()):
+        return None
+    tree = _tree(axiom, succ, iterations)
+    if tree is None or tree.s1[0] != len(drawn):
         return None
     groups = []
     order = np.lexsort((tree.s0[1:], tree.key[1:])) + 1
@@ -126,30 +130,15 @@ def placements(axiom: str, grammar: Grammar, iterations: int,
     return Placements(tree, tuple(groups))
 
 
-def regions(axiom: str, grammar: Grammar, iterations: int, drawn: int) -> np.ndarray | None:
-    """(drawn,) int64 the deepest placement of each of the ``drawn`` segments the
-    derivation draws, or None where :func:`placements` finds none.
+def regions(placed: Placements) -> np.ndarray:
+    """(s,) int64 the deepest placement of each drawn segment of ``placed``.
 
     Segments merged only within a region (reduce.reduce) keep each placement's
     capsules its own: a trunk merged across the placements along it (ABOP 1.24c's
     F -> FF...) made them differ, and 797 of its 2,642 capsules were unioned one by
     one (5.8 s; merged within regions 18 of 2,890, 3.8 s).
     """
-    tree = _plain_tree(axiom, grammar, iterations, drawn)
-    return None if tree is None else _deepest(tree)
-
-
-def _plain_tree(axiom: str, grammar: Grammar, iterations: int, drawn: int) -> _Tree | None:
-    """The derivation's :class:`_Tree`, or None where it cannot be shared: the grammar
-    must be plain (D0L), the derived string free of ``%`` (a cut changes which of a
-    substring's segments are drawn), and the tree draw ``drawn`` segments."""
-    succ = {r.predecessor.symbol: r.successor_text for r in grammar.rules}
-    if not grammar.plain or "%" in axiom or any("%" in t for t in succ.values()):
-        return None
-    tree = _tree(axiom, succ, iterations)
-    if tree is None or tree.s1[0] != drawn:
-        return None
-    return tree
+    return _deepest(placed.tree)
 
 
 def find(placed: Placements | None, kept: Segments, facets: np.ndarray,

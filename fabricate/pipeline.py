@@ -195,12 +195,9 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
             placed = pool.submit(instances.placements, spec.lsystem.axiom,
                                  spec.lsystem.grammar, iterations, base) if sharing else None
             plan_r = reduce.reduce(base, tol.chord_error)
-            shared = None if placed is None else instances.find(
-                placed.result(), plan_r.segments, plan_r.facets, plan_r.span)
-            if shared is not None and len(shared.build) > max(
-                    LONE_CAPSULES, LONE_SHARE * len(plan_r.segments)):
-                plan_r, shared = _merged_within_placements(spec, iterations, base, tol,
-                                                           placed.result(), plan_r, shared)
+            shared = None
+            if placed is not None:
+                plan_r, shared = _shared_plan(base, tol, spec.copies, placed.result(), plan_r)
             reduced = plan_r.segments
     if len(reduced) * spec.copies > MAX_CAPSULES:
         raise SpecError(f"lsystem.iterations: the figure keeps {len(reduced) * spec.copies:,} "
@@ -225,7 +222,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         with stage("union"):
             _, mesh, verification, attempts, info = _solidify_verified(
                 reduced, plan_r.facets, poly, spec.copies, tol,
-                PLATE_FEATURES * 2.0 * tol.min_radius, plan, keep_solid=multi_material,
+                plate_thickness(tol), plan, keep_solid=multi_material,
                 shared=shared,
                 ahead=None if multi_material else products.start)
         low, high = mesh.bounds()
@@ -504,26 +501,34 @@ def _threemf(spec: Spec, mesh: Mesh, tri_color: np.ndarray, palette: list[tuple[
     return export.threemf_bytes(mesh, spec.name, meta, tri_color, palette, thumb)
 
 
-def _merged_within_placements(spec: Spec, iterations: int, base: Segments, tol: Tolerances,
-                              placed: instances.Placements, plan_r: reduce.Reduced,
-                              shared: instances.Shared
-                              ) -> tuple[reduce.Reduced, instances.Shared]:
-    """``base`` reduced again with runs merged only within placements (instances.regions),
-    and its shared plan, where that unions fewer capsules one by one than ``shared``
-    does; else ``plan_r`` and ``shared``. Runs merged across the placements along them
-    (ABOP 1.24b and c's trunks, F -> FF...) make those placements differ: 1.24c then
-    unioned 797 of its 2,642 capsules one by one (5.8 s; merged within, 18 of 2,890 and
-    3.8 s). Not always: cut at every placement, runs absorb fewer twigs (the flower at
-    n = 7 kept 15,625 capsules a section instead of 7,813)."""
-    region = instances.regions(spec.lsystem.axiom, spec.lsystem.grammar, iterations, len(base))
-    if region is None:
+def _shared_plan(base: Segments, tol: Tolerances, copies: int,
+                 placed: instances.Placements | None, plan_r: reduce.Reduced
+                 ) -> tuple[reduce.Reduced, instances.Shared | None]:
+    """The shared plan of ``plan_r`` (``base`` reduced), or, where that unions more
+    than LONE_CAPSULES (and LONE_SHARE) of its capsules one by one, ``base`` reduced
+    again with runs merged only within placements (instances.regions) and its plan,
+    if that unions fewer one by one and keeps no more than MAX_CAPSULES.
+
+    Runs merged across the placements along them (ABOP 1.24b and c's trunks, F ->
+    FF...) make those placements differ: 1.24c then unioned 797 of its 2,642 capsules
+    one by one (5.8 s; merged within, 18 of 2,890 and 3.8 s). Not always: cut at every
+    placement, runs absorb fewer twigs (the flower at n = 7 kept 15,625 capsules a
+    section instead of 7,813)."""
+    shared = instances.find(placed, plan_r.segments, plan_r.facets, plan_r.span)
+    if shared is None or len(shared.build) <= max(LONE_CAPSULES,
+                                                  LONE_SHARE * len(plan_r.segments)):
         return plan_r, shared
-    within = reduce.reduce(base, tol.chord_error, region=region)
+    within = reduce.reduce(base, tol.chord_error, region=instances.regions(placed))
     again = instances.find(placed, within.segments, within.facets, within.span)
     if again is None or len(again.build) >= len(shared.build) \
-            or len(within.segments) * spec.copies > MAX_CAPSULES:
+            or len(within.segments) * copies > MAX_CAPSULES:
         return plan_r, shared
     return within, again
+
+
+def plate_thickness(tol: Tolerances) -> float:
+    """How thick (mm) polygons print as plates: PLATE_FEATURES minimum features."""
+    return PLATE_FEATURES * 2.0 * tol.min_radius
 
 
 def check_faceting(seg: Segments, chord_error: float) -> None:

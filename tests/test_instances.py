@@ -146,9 +146,10 @@ def test_regions_are_the_deepest_placement_of_each_drawn_segment():
     s = spec.loads(TRUNKS.replace("iterations = 3", "iterations = 2"))
     mods, n = pipeline.derive(s)
     drawn, _ = turtle.interpret(mods, s.turtle, s.lsystem.angle, n)
-    region = instances.regions(s.lsystem.axiom, s.lsystem.grammar, n, len(drawn))
+    region = instances.regions(instances.placements(s.lsystem.axiom, s.lsystem.grammar, n, drawn))
     assert len(drawn) == 64 and region.tolist() == np.repeat(np.arange(2, 10), 8).tolist()
-    assert instances.regions(s.lsystem.axiom, s.lsystem.grammar, n, 63) is None
+    assert instances.placements(s.lsystem.axiom, s.lsystem.grammar, n,
+                                drawn.select(np.arange(63))) is None
 
 
 def test_runs_merged_within_placements_let_trunk_placements_be_copies(tmp_path, monkeypatch):
@@ -158,13 +159,12 @@ def test_runs_merged_within_placements_let_trunk_placements_be_copies(tmp_path, 
     # within the tolerance of the other plan's
     s = spec.loads('name = "trunks"\n' + TRUNKS)
     mods, n = pipeline.derive(s)
-    drawn, _ = turtle.interpret(mods, s.turtle, s.lsystem.angle, n)
-    drawn = drawn.scaled(pipeline.fit_scale(drawn, _, 1, 60, TOL.min_radius))
+    drawn, poly = turtle.interpret(mods, s.turtle, s.lsystem.angle, n)
+    drawn = drawn.scaled(pipeline.fit_scale(drawn, poly, 1, 60, TOL.min_radius))
     drawn = replace(drawn, radius=np.maximum(drawn.radius, TOL.min_radius))
     placed = instances.placements(s.lsystem.axiom, s.lsystem.grammar, n, drawn)
     across = reduce.reduce(drawn, TOL.chord_error)
-    within = reduce.reduce(drawn, TOL.chord_error, region=instances.regions(
-        s.lsystem.axiom, s.lsystem.grammar, n, len(drawn)))
+    within = reduce.reduce(drawn, TOL.chord_error, region=instances.regions(placed))
     lone = [len(instances.find(placed, r.segments, r.facets, r.span).build)
             for r in (across, within)]
     assert lone[1] * 4 < lone[0] and lone[0] > pipeline.LONE_CAPSULES

@@ -45,7 +45,7 @@ def test_rings_are_the_fewest_that_keep_the_caps_within_tolerance(r, tol):
         _hull_depth(sides, rings, r), abs=1e-12)
 
 
-def test_a_strand_04_mm_thick_at_005_mm_takes_two_rings_not_three():
+def test_a_strand_of_radius_04_mm_at_005_mm_takes_two_rings_not_three():
     # the caps' trapezoids, not a bound on them: 0.0497 mm deep with 2 rings on 9 sides
     assert facets_for(np.array([0.4]), 0.05).tolist() == [[9, 2]]
     cap = capsules(seg_of([[0, 0, 0]], [[5, 1, 0]], 0.4), 0.05, np.zeros(1))[0]
