@@ -65,23 +65,28 @@ def islands(solid: m3d.Manifold, mode: str) -> tuple[m3d.Manifold, int, float]:
 
 # The six ways a model can lie: rotations (degrees about x, y) bringing each axis down.
 ORIENTATIONS = ((0, 0), (180, 0), (90, 0), (-90, 0), (0, 90), (0, -90))
+# ... of which a later one is taken only where it overhangs by this much less (mm²):
+# the two sides of a model symmetric about its plane differ by the capsules' facets
+# alone (the flower at n = 2: 0.0045 mm² against 0), and a build that changed only
+# its facets' rolls turned such a model over.
+ORIENT_TIE_MM2 = 0.5
 
 
 def orient(solid: m3d.Manifold, max_overhang: float,
            near_bed: float) -> tuple[m3d.Manifold, tuple[int, int]]:
     """Of the six axis-aligned orientations, the one with the least overhanging area
-    (counted as analysis.overhang counts it: faces within ``near_bed`` of the bed rest on it)."""
+    (counted as analysis.overhang counts it: faces within ``near_bed`` of the bed rest on
+    it), the first of those within ORIENT_TIE_MM2 of the least."""
     mm = solid.to_mesh64()
     t = np.asarray(mm.vert_properties)[:, :3][np.asarray(mm.tri_verts).reshape(-1, 3)]
     area, unit = areas_normals(t)
     centre = t.mean(axis=1)
-    best, best_area = ORIENTATIONS[0], None
+    over = []
     for rx, ry in ORIENTATIONS:
         r = rotation_matrix(rx, ry)
         z = centre @ r.T[:, 2]
-        a = float(area[steep(unit @ r.T[:, 2], z - z.min(), max_overhang, near_bed)].sum())
-        if best_area is None or a < best_area - 1e-9:
-            best, best_area = (rx, ry), a
+        over.append(float(area[steep(unit @ r.T[:, 2], z - z.min(), max_overhang, near_bed)].sum()))
+    best = ORIENTATIONS[next(k for k, a in enumerate(over) if a <= min(over) + ORIENT_TIE_MM2)]
     return (solid.rotate((float(best[0]), float(best[1]), 0.0)) if best != (0, 0) else solid), best
 
 

@@ -130,15 +130,28 @@ def placements(axiom: str, grammar: Grammar, iterations: int,
     return Placements(tree, tuple(groups))
 
 
-def regions(placed: Placements) -> np.ndarray:
-    """(s,) int64 the deepest placement of each drawn segment of ``placed``.
+def regions(placed: Placements, span: np.ndarray | None = None) -> np.ndarray:
+    """(s,) int64 the deepest placement of each drawn segment of ``placed``; with
+    ``span`` (reduce.Reduced.span of the kept capsules), the deepest that holds a kept
+    capsule wholly inside it (else the root, 0).
 
-    Segments merged only within a region (reduce.reduce) keep each placement's
-    capsules its own: a trunk merged across the placements along it (ABOP 1.24c's
-    F -> FF...) made them differ, and 797 of its 2,642 capsules were unioned one by
-    one (5.8 s; merged within regions 18 of 2,890, 3.8 s).
+    Runs cut at these (reduce.cut) become each placement's own, so placements a trunk
+    runs through can be copies. Only at placements that hold a kept capsule: where
+    all they hold was absorbed, the trunk's piece would be all of them, and a copy
+    of one capsule saves nothing (the flower at n = 7 cut at every placement keeps
+    15,625 capsules a section, at these 9,375; requiring two kept capsules gave the
+    same cuts on the flower at n = 5 to 7).
     """
-    return _deepest(placed.tree)
+    tree = placed.tree
+    if span is None:
+        return _deepest(tree)
+    held = np.bincount(_owners(tree, span), minlength=len(tree.key))
+    for node in range(len(tree.key) - 1, 0, -1):  # children come after their parents
+        held[tree.parent[node]] += held[node]
+    deepest = np.zeros(int(tree.s1[0]), dtype=np.int64)
+    for node in np.flatnonzero(held[1:]) + 1:  # parents first: children overwrite them
+        deepest[tree.s0[node]:tree.s1[node]] = node
+    return deepest
 
 
 def find(placed: Placements | None, kept: Segments, facets: np.ndarray,

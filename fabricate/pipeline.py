@@ -35,10 +35,9 @@ MAX_MODULES = 20_000_000
 MAX_SEGMENTS = 2_000_000
 # ... and one left with more capsules than this once reduced (the union's cost).
 MAX_CAPSULES = 60_000
-# A shared plan that unions more capsules one by one than these (a count, and a share
-# of the kept ones) is made again with runs merged within placements only.
-LONE_CAPSULES = 64
-LONE_SHARE = 0.05
+# A shared plan that unions more capsules one by one than this is made again with runs
+# merged within placements only (see _shared_plan).
+LONE_CAPSULES = 4
 # Re-rolling the capsules whose faces came out self-intersecting (see solids.py).
 MAX_ATTEMPTS = 6
 # ... of which the first ones may union shared sub-structures once each (instances.py).
@@ -504,19 +503,27 @@ def _threemf(spec: Spec, mesh: Mesh, tri_color: np.ndarray, palette: list[tuple[
 def _shared_plan(base: Segments, tol: Tolerances, copies: int,
                  placed: instances.Placements | None, plan_r: reduce.Reduced
                  ) -> tuple[reduce.Reduced, instances.Shared | None]:
-    """The shared plan of ``plan_r`` (``base`` reduced), or, where that unions more
-    than LONE_CAPSULES (and LONE_SHARE) of its capsules one by one, ``base`` reduced
-    again with runs merged only within placements (instances.regions) and its plan,
-    if that unions fewer one by one and keeps no more than MAX_CAPSULES.
+    """The capsules to build (``plan_r``, ``base`` reduced, in pieces) and their shared
+    plan (None where nothing repeats).
 
-    Runs merged across the placements along them (ABOP 1.24b and c's trunks, F ->
-    FF...) make those placements differ: 1.24c then unioned 797 of its 2,642 capsules
-    one by one (5.8 s; merged within, 18 of 2,890 and 3.8 s). Not always: cut at every
-    placement, runs absorb fewer twigs (the flower at n = 7 kept 15,625 capsules a
-    section instead of 7,813)."""
+    First ``plan_r`` with its runs cut where they pass from one placement holding kept
+    capsules into another (reduce.cut, instances.regions): the same solid, and the
+    placements a trunk runs through can be copies (flower n = 5: 9 capsules unioned
+    one by one -> 3); ``plan_r`` as it is where the cut would keep more than
+    MAX_CAPSULES. Where that plan still unions more than LONE_CAPSULES one by one,
+    ``base`` is reduced again with runs merged only within the deepest placements,
+    each piece then absorbed on its own (a branch's piece inside the trunk goes), and
+    that plan taken if it unions fewer one by one (ABOP 1.24c: 797 of 2,642 across,
+    56 of 2,882 cut, 18 of 2,890 merged within). Not first: cut at every placement the
+    flower at n = 7 keeps 15,625 capsules a section (over the limit) against 9,375 cut
+    only where kept capsules are, and it costs a second reduction.
+    """
+    if placed is not None:
+        cut = reduce.cut(base, plan_r, instances.regions(placed, plan_r.span))
+        if len(cut.segments) * copies <= MAX_CAPSULES:
+            plan_r = cut
     shared = instances.find(placed, plan_r.segments, plan_r.facets, plan_r.span)
-    if shared is None or len(shared.build) <= max(LONE_CAPSULES,
-                                                  LONE_SHARE * len(plan_r.segments)):
+    if shared is None or len(shared.build) <= LONE_CAPSULES:
         return plan_r, shared
     within = reduce.reduce(base, tol.chord_error, region=instances.regions(placed))
     again = instances.find(placed, within.segments, within.facets, within.span)

@@ -43,13 +43,16 @@ def merge_collinear(seg: Segments) -> Segments:
     return _merge(seg)[0]
 
 
-def _merge(seg: Segments, region: np.ndarray | None = None) -> tuple[Segments, np.ndarray]:
-    """:func:`merge_collinear`, and (m, 2) int64: the first and last of the drawn
-    segments each merged one covers (indices into ``seg``). With ``region`` (n,) int64,
-    only segments of the same region are merged."""
+def _merge(seg: Segments, region: np.ndarray | None = None
+           ) -> tuple[Segments, np.ndarray, np.ndarray]:
+    """:func:`merge_collinear`; (m, 2) int64: the first and last of the drawn segments
+    each merged one covers (indices into ``seg``); (n,) int64: the merged segment each
+    drawn one is in. With ``region`` (n,) int64, only segments of the same region are
+    merged."""
     n = len(seg)
     if n < 2:
-        return seg, np.repeat(np.arange(n, dtype=np.int64)[:, None], 2, axis=1)
+        own = np.arange(n, dtype=np.int64)
+        return seg, np.repeat(own[:, None], 2, axis=1), own
     d = seg.end - seg.start
     length = np.linalg.norm(d, axis=1)
     ok = length > 1e-12
@@ -82,9 +85,7 @@ def _merge(seg: Segments, region: np.ndarray | None = None) -> tuple[Segments, n
     group = np.cumsum(new_group) - 1
     # running maximum of the interval ends within each group, exactly: on ranks,
     # offset by group so one accumulate never carries across groups
-    hi_sorted = np.sort(hi_t[idx])
-    hi_rank = np.searchsorted(hi_sorted, hi_t[idx])
-    run_max = hi_sorted[np.maximum.accumulate(group * m + hi_rank) - group * m]
+    run_max = _running_max(group, hi_t[idx])
     new_run = new_group.copy()
     new_run[1:] |= lo_t[idx[1:]] > run_max[:-1] + _OFFSET_EPS
     run = np.cumsum(new_run) - 1
@@ -104,11 +105,26 @@ def _merge(seg: Segments, region: np.ndarray | None = None) -> tuple[Segments, n
     end = np.vstack([hi_p[lasts], seg.end[points]])
     # keep drawing order (stable output for a given input)
     order = np.argsort(src, kind="stable")
+    at = np.empty(len(src), dtype=np.int64)
+    at[order] = np.arange(len(src))
+    owner = np.empty(n, dtype=np.int64)
+    owner[idx] = at[run]
+    owner[points] = at[len(firsts) + np.arange(len(points))]
     return Segments(np.ascontiguousarray(start[order]), np.ascontiguousarray(end[order]),
                     seg.radius[src][order],
                     np.concatenate([depth, seg.depth[points]]).astype(np.int64)[order],
                     seg.section[src][order], seg.color[src][order]), \
-        np.ascontiguousarray(span[order].astype(np.int64))
+        np.ascontiguousarray(span[order].astype(np.int64)), owner
+
+
+def _running_max(group: np.ndarray, value: np.ndarray) -> np.ndarray:
+    """(m,) float64 the running maximum of ``value`` (m,) within each ``group`` (m,)
+    int64, sorted ascending: exactly, on ranks, offset by group so one accumulate
+    never carries across groups."""
+    m = len(value)
+    ordered = np.sort(value)
+    rank = np.searchsorted(ordered, value)
+    return ordered[np.maximum.accumulate(group * m + rank) - group * m]
 
 
 # Shares of the tolerance the facets may use; the rest is left for absorbing. Finer
@@ -143,6 +159,9 @@ class Reduced:
         Share of the tolerance the facets use (the rest was available for absorbing).
     span : (m, 2) int64
         The first and last drawn segment (indices into the input) each kept one covers.
+    owner : (n,) int64
+        The kept segment each drawn one is part of, or -1 where it was removed (or,
+        after :func:`cut`, where its piece lies within another piece of its run).
     """
 
     segments: Segments
@@ -152,6 +171,7 @@ class Reduced:
     absorbed: int
     facet_share: float
     span: np.ndarray
+    owner: np.ndarray
 
 
 def reduce(seg: Segments, tolerance: float, exact: bool = False,
@@ -173,7 +193,7 @@ def reduce(seg: Segments, tolerance: float, exact: bool = False,
     ``exact``. A capsule is only removed into a fatter, or equally fat and longer,
     capsule that is itself kept, so no two remove each other.
     """
-    merged, span = _merge(seg, region)
+    merged, span, owner = _merge(seg, region)
     n = len(merged)
     r = merged.radius
     shares = (1.0,) if exact else FACET_SHARES
@@ -194,10 +214,48 @@ def reduce(seg: Segments, tolerance: float, exact: bool = False,
         cost += PAIR_COST * overlap_counts(merged, [~o[2] for o in options])
     share, facets, removed, exact_into = options[int(np.argmin(cost))]
     keep = ~removed
+    renumber = np.where(keep, np.cumsum(keep) - 1, -1)
     return Reduced(merged.select(keep) if removed.any() else merged, facets[keep],
                    merged=len(seg) - n, buried=int(exact_into.sum()),
                    absorbed=int(removed.sum() - exact_into.sum()), facet_share=share,
-                   span=span[keep])
+                   span=span[keep], owner=renumber[owner])
+
+
+def cut(seg: Segments, reduced: Reduced, region: np.ndarray) -> Reduced:
+    """``reduced`` (``seg`` reduced) with each kept run cut where ``region`` (n,) int64
+    changes: the runs of each region merged on their own, kept where their whole run is.
+
+    The pieces of a run hold the same round capsule (a capsule over an interval is
+    the union of the capsules over intervals covering it), each shrunk by its facet
+    depth as the whole one was, so what the whole run held it still holds; only
+    capsules no longer overlap across a region's border, which lets the placements
+    of a sub-structure be copies (instances.find) where a trunk runs through them.
+    """
+    pieces, span, piece_of = _merge(seg, region)
+    whole = reduced.owner[span[:, 0]]
+    keep = whole >= 0
+    # a piece within another piece of its run is dropped (the same segment drawn in
+    # two placements, as ABOP 1.24c's branches are): the run's pieces still cover it
+    at = np.flatnonzero(keep)
+    w = whole[at]
+    a = reduced.segments.start[w]
+    d = reduced.segments.end[w] - a
+    d /= np.maximum(np.linalg.norm(d, axis=1), 1e-300)[:, None]
+    ta = np.einsum("ij,ij->i", pieces.start[at] - a, d)
+    tb = np.einsum("ij,ij->i", pieces.end[at] - a, d)
+    lo, hi = np.minimum(ta, tb), np.maximum(ta, tb)
+    order = np.lexsort((at, -hi, lo, w))
+    w, hi = w[order], hi[order]
+    reach = _running_max(w, hi)
+    inside = np.zeros(len(at), dtype=bool)
+    inside[1:] = (w[1:] == w[:-1]) & (hi[1:] <= reach[:-1] + _OFFSET_EPS)
+    keep[at[order][inside]] = False
+    renumber = np.where(keep, np.cumsum(keep) - 1, -1)
+    return Reduced(pieces.select(keep), reduced.facets[whole[keep]],
+                   merged=len(seg) - int(keep.sum()) - reduced.buried - reduced.absorbed,
+                   buried=reduced.buried, absorbed=reduced.absorbed,
+                   facet_share=reduced.facet_share, span=span[keep],
+                   owner=renumber[piece_of])
 
 
 def overlap_counts(seg: Segments, kept: list[np.ndarray], sample: int = OVERLAP_SAMPLE,

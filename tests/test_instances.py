@@ -152,35 +152,106 @@ def test_regions_are_the_deepest_placement_of_each_drawn_segment():
                                 drawn.select(np.arange(63))) is None
 
 
-def test_runs_merged_within_placements_let_trunk_placements_be_copies(tmp_path, monkeypatch):
-    # merged across placements, the trunks make F^k's placements differ, and most of
-    # them are unioned capsule by capsule; merged within, they are copies again. The
-    # build takes the plan with fewer capsules unioned one by one, and the solid stays
-    # within the tolerance of the other plan's
-    s = spec.loads('name = "trunks"\n' + TRUNKS)
+def _trunks(n: int):
+    """TRUNKS at n, as the build draws it (scaled, thickened), and its placements."""
+    s = spec.loads('name = "trunks"\n' + TRUNKS.replace("iterations = 3", f"iterations = {n}"))
     mods, n = pipeline.derive(s)
     drawn, poly = turtle.interpret(mods, s.turtle, s.lsystem.angle, n)
     drawn = drawn.scaled(pipeline.fit_scale(drawn, poly, 1, 60, TOL.min_radius))
     drawn = replace(drawn, radius=np.maximum(drawn.radius, TOL.min_radius))
+    return s, drawn, instances.placements(s.lsystem.axiom, s.lsystem.grammar, n, drawn)
+
+
+def _lone(placed: instances.Placements, r: reduce.Reduced) -> int:
+    return len(instances.find(placed, r.segments, r.facets, r.span).build)
+
+
+def test_regions_holding_kept_capsules_stop_at_placements_that_hold_none():
+    # the flower 12 mm across at n = 5: its newest twigs (0.025 mm) are absorbed, so
+    # many of its deepest placements (F^1: a stem and two twigs) hold no kept capsule
+    # wholly inside them, and the stems' runs are not cut there
+    s = spec.loads(paper_flower(5, 6, 0.4))
+    mods, n = pipeline.derive(s)
+    drawn, _ = turtle.interpret(mods, s.turtle, s.lsystem.angle, n)
+    drawn = replace(drawn, radius=np.maximum(drawn.radius, TOL.min_radius))
     placed = instances.placements(s.lsystem.axiom, s.lsystem.grammar, n, drawn)
+    r = reduce.reduce(drawn, TOL.chord_error)
+    tree = placed.tree
+    depth = np.zeros(len(tree.key), dtype=np.int64)
+    for node in range(1, len(tree.key)):
+        depth[node] = depth[tree.parent[node]] + 1
+    # by the definition: the deepest placement with a kept capsule wholly inside it
+    want = np.zeros(len(drawn), dtype=np.int64)
+    for node in np.argsort(depth, kind="stable"):
+        lo, hi = tree.s0[node], tree.s1[node]
+        if node and np.any((r.span[:, 0] >= lo) & (r.span[:, 1] < hi)):
+            want[lo:hi] = node
+    got = instances.regions(placed, r.span)
+    assert got.tolist() == want.tolist()
+    plain = instances.regions(placed)
+    assert len(np.unique(got)) == 375 < len(np.unique(plain)) == 625
+
+
+def test_runs_cut_at_placements_let_trunk_placements_be_copies(tmp_path, monkeypatch):
+    # merged across placements, the trunks make F^k's placements differ, and most of
+    # them are unioned capsule by capsule; cut at the placements they pass through, the
+    # same runs make copies again. The solid is the same round one
+    s, drawn, placed = _trunks(3)
     across = reduce.reduce(drawn, TOL.chord_error)
-    within = reduce.reduce(drawn, TOL.chord_error, region=instances.regions(placed))
-    lone = [len(instances.find(placed, r.segments, r.facets, r.span).build)
-            for r in (across, within)]
-    assert lone[1] * 4 < lone[0] and lone[0] > pipeline.LONE_CAPSULES
-    _assert_covers(within, instances.find(placed, within.segments, within.facets, within.span))
-    b = pipeline.build(s, profiles.load("prusa-mk4"), tmp_path)
-    assert b.report["shared"]["capsules_built"] == lone[1]
-    assert b.report["capsules"] == len(within.segments)
-    stl = trimesh.load(tmp_path / "trunks.stl")
+    cut = reduce.cut(drawn, across, instances.regions(placed, across.span))
+    assert _lone(placed, cut) * 4 < _lone(placed, across)
+    _assert_covers(cut, instances.find(placed, cut.segments, cut.facets, cut.span))
+    # every kept run is exactly the union of its pieces: collinear, same radius, facets,
+    # and covering the same interval
+    whole = across.owner[cut.span[:, 0]]
+    assert np.array_equal(np.unique(whole), np.arange(len(across.segments)))
+    for k in range(len(across.segments)):
+        a, b = across.segments.start[k], across.segments.end[k]
+        u = (b - a) / np.linalg.norm(b - a)
+        mine = np.flatnonzero(whole == k)
+        ends = np.concatenate([cut.segments.start[mine], cut.segments.end[mine]])
+        off = ends - a
+        assert np.abs(off - np.outer(off @ u, u)).max() < 1e-9
+        t = np.sort(np.stack([cut.segments.start[mine] - a, cut.segments.end[mine] - a]) @ u,
+                    axis=0)
+        t = t[:, np.argsort(t[0])]
+        assert abs(t[0, 0]) < 1e-9 and abs(t[1].max() - np.linalg.norm(b - a)) < 1e-9
+        assert np.all(t[0, 1:] <= np.maximum.accumulate(t[1])[:-1] + 1e-7)  # no gaps
+        assert np.all(cut.segments.radius[mine] == across.segments.radius[k])
+        assert np.all(cut.facets[mine] == across.facets[k])
+    assert (cut.buried, cut.absorbed) == (across.buried, across.absorbed)
+
+    b = pipeline.build(s, profiles.load("prusa-mk4"), tmp_path / "cut")
+    assert b.report["shared"]["capsules_built"] == _lone(placed, cut)
+    assert b.report["capsules"] == len(cut.segments)
+    stl = trimesh.load(tmp_path / "cut" / "trunks.stl")
     assert stl.is_watertight and stl.is_volume and len(stl.split(only_watertight=False)) == 1
-    # both solids lie between the round capsules shrunk by the tolerance and the round
-    # ones; they differ only where the pieces' facets meet (1.4e-4 of the volume here)
+    # without the cut the build merges within placements (fewer one by one than
+    # across); with neither, across. All three lie between the round capsules shrunk
+    # by the tolerance and the round ones, and differ only where facets meet
+    monkeypatch.setattr(reduce, "cut", lambda seg, reduced, region: reduced)
+    within = pipeline.build(s, profiles.load("prusa-mk4"), tmp_path / "within")
+    w = reduce.reduce(drawn, TOL.chord_error, region=instances.regions(placed))
+    assert within.report["capsules"] == len(w.segments)
+    assert within.report["shared"]["capsules_built"] == _lone(placed, w) < _lone(placed, across)
     monkeypatch.setattr(pipeline, "LONE_CAPSULES", 10 ** 9)
-    whole = pipeline.build(s, profiles.load("prusa-mk4"), tmp_path / "across")
-    assert whole.report["shared"]["capsules_built"] == lone[0]
-    gap = abs(whole.report["volume_mm3"] - b.report["volume_mm3"])
-    assert gap <= TOL.chord_error * stl.area and gap <= 1e-3 * whole.report["volume_mm3"]
+    plain = pipeline.build(s, profiles.load("prusa-mk4"), tmp_path / "across")
+    assert plain.report["shared"]["capsules_built"] == _lone(placed, across)
+    for other in (within, plain):
+        gap = abs(other.report["volume_mm3"] - b.report["volume_mm3"])
+        assert gap <= TOL.chord_error * stl.area and gap <= 1e-3 * b.report["volume_mm3"]
+
+
+def test_the_plan_merges_within_placements_where_that_unions_fewest_one_by_one():
+    # ABOP 1.24c (n = 4): cut at placements, 39 capsules are still unioned one by one,
+    # as branches' pieces inside trunks are kept with their runs; merged within, 18
+    s, drawn, placed = _trunks(4)
+    across = reduce.reduce(drawn, TOL.chord_error)
+    cut = reduce.cut(drawn, across, instances.regions(placed, across.span))
+    r, shared = pipeline._shared_plan(drawn, TOL, 1, placed, across)
+    assert len(shared.build) == _lone(placed, r) < _lone(placed, cut) < _lone(placed, across)
+    assert _lone(placed, cut) > pipeline.LONE_CAPSULES
+    _assert_covers(r, shared)
 
 
 def test_tropism_bends_placements_apart_and_the_plan_still_covers():

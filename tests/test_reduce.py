@@ -39,6 +39,23 @@ def test_a_run_is_merged_only_within_each_region():
     assert len(reduce.reduce(s, 0.0, exact=True).segments) == 1
 
 
+def test_kept_runs_are_cut_where_the_region_changes_and_removed_ones_stay_removed():
+    # a trunk along x drawn in regions 4 and 7, its third segment drawn again in
+    # region 9 (the same segment in another placement), and a twig buried in it
+    s = seg_of([[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0], [2, 0, 0], [1, 0, 0]],
+               [[1, 0, 0], [2, 0, 0], [3, 0, 0], [4, 0, 0], [3, 0, 0], [1, 0.05, 0]])
+    s = replace(s, radius=np.array([1, 1, 1, 1, 1, 0.3]))
+    whole = reduce.reduce(s, 0.05)
+    assert len(whole.segments) == 1 and whole.buried == 1
+    assert whole.owner.tolist() == [0, 0, 0, 0, 0, -1]
+    r = reduce.cut(s, whole, np.array([4, 4, 7, 7, 9, 7]))
+    ends = np.column_stack([r.segments.start[:, 0], r.segments.end[:, 0]])
+    assert sorted(map(tuple, ends.tolist())) == [(0, 2), (2, 4)]  # the repeat lies in (2, 4)
+    assert r.owner.tolist() == [0, 0, 1, 1, -1, -1] and r.span.tolist() == [[0, 1], [2, 3]]
+    assert np.array_equal(r.facets, np.repeat(whole.facets, 2, axis=0))
+    assert (r.merged, r.buried, r.absorbed) == (3, 1, 0)
+
+
 def test_duplicates_and_hidden_collinear_segments_are_absorbed():
     # F[F]F-like: the same segment twice, and one inside a longer one.
     s = seg_of([[0, 0, 0], [1, 0, 0], [1, 0, 0], [0.2, 0, 0], [5, 0, 0]],
