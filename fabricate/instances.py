@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .lsystem import Grammar
-from .segments import Segments
+from .segments import Polygons, Segments
 
 # Derivations with this many placements (the tree's nodes) or more are not walked:
 # the walk is Python, about 0.7 µs a placement; the count is known from the grammar.
@@ -50,9 +50,10 @@ FIT_SEGMENTS = 32
 
 @dataclass(frozen=True)
 class Item:
-    """One part of a union: kept capsule ``index`` (``group`` -1), or shared solid
-    ``group`` moved by ``transform`` ((3, 4) float64, columns the images of x, y, z
-    and the translation; None: where it was built)."""
+    """One part of a union: kept capsule ``index`` (``group`` -1; from the number of
+    kept capsules on, the plate of polygon ``index`` minus that number), or shared
+    solid ``group`` moved by ``transform`` ((3, 4) float64, columns the images of x,
+    y, z and the translation; None: where it was built)."""
 
     index: int
     group: int = -1
@@ -71,15 +72,20 @@ class Shared:
     root : tuple of Item
         The section: the union of these.
     build : (b,) int64
-        Sorted kept capsules the items use; the others are only present as copies.
+        Sorted kept capsules the items use; the others are only present as copies
+        (plates are all made, and used where the items say).
     copies : int
         Items that place a shared solid somewhere other than where it was built.
+    plates : bool
+        Whether the items hold the section's plates (Placements.polygons); if not,
+        they are joined to the section's own union.
     """
 
     groups: tuple[tuple[Item, ...], ...]
     root: tuple[Item, ...]
     build: np.ndarray
     copies: int
+    plates: bool = False
 
 
 @dataclass(frozen=True)
@@ -87,17 +93,22 @@ class Placements:
     """Where a D0L derivation places each sub-structure (:class:`_Tree`), and for each
     one placed more than once the rigid motions that best take its first placement
     onto the others (:class:`_Group`). Read off the drawn segments alone, before they
-    are reduced: found while they are (flower n = 7: 0.13 s of fits beside 0.43 s)."""
+    are reduced: found while they are (flower n = 7: 0.13 s of fits beside 0.43 s).
+    ``polygons``: the section's polygons where each ``}`` of the derived string closed
+    one (the tree's polygon ranges then name them), else None: their plates are then
+    not shared, but joined to the section's own union."""
 
     tree: _Tree
     groups: tuple[_Group, ...]
+    polygons: Polygons | None = None
 
 
 @dataclass(frozen=True)
 class _Group:
     """The placements of one sub-structure: ``nodes`` (g,) int64 in the tree, in
-    drawing order; ``points`` (g, 2q, 3) float64 the ends of q of the drawn segments
-    of each, the same ones in each; ``first`` :func:`_fit` of the first onto each."""
+    drawing order; ``points`` (g, 2q + c, 3) float64 the ends of q of the drawn
+    segments of each, then c of its polygons' corners (where Placements.polygons
+    are named), the same ones in each; ``first`` :func:`_fit` of the first onto each."""
 
     nodes: np.ndarray
     points: np.ndarray
@@ -105,17 +116,21 @@ class _Group:
 
 
 def placements(axiom: str, grammar: Grammar, iterations: int,
-               drawn: Segments) -> Placements | None:
+               drawn: Segments, polygons: Polygons | None = None) -> Placements | None:
     """The placements of the derivation of ``axiom`` by ``grammar`` that drew ``drawn``
-    (the turtle's segments of one section, in drawing order), or None where nothing
-    can be shared: the grammar must be plain (D0L) and the derived string free of
-    ``%`` (a cut changes which of a substring's segments are drawn)."""
+    and ``polygons`` (the turtle's segments and polygons of one section, in drawing
+    order), or None where nothing can be shared: the grammar must be plain (D0L) and
+    the derived string free of ``%`` (a cut changes which of a substring's segments
+    are drawn)."""
     succ = {r.predecessor.symbol: r.successor_text for r in grammar.rules}
     if not grammar.plain or "%" in axiom or any("%" in t for t in succ.values()):
         return None
     tree = _tree(axiom, succ, iterations)
     if tree is None or tree.s1[0] != len(drawn):
         return None
+    # the turtle drops polygons of fewer than three distinct vertices, and a ``}`` with
+    # none open closes nothing: then the ranges do not name the polygons
+    named = polygons is not None and len(polygons) and tree.p1[0] == len(polygons)
     groups = []
     order = np.lexsort((tree.s0[1:], tree.key[1:])) + 1
     bounds = np.flatnonzero(np.diff(tree.key[order])) + 1
@@ -126,8 +141,18 @@ def placements(axiom: str, grammar: Grammar, iterations: int,
         pick = np.unique(np.linspace(0, size - 1, min(size, FIT_SEGMENTS)).astype(np.int64))
         at = tree.s0[nodes][:, None] + pick[None, :]
         points = np.concatenate([drawn.start[at], drawn.end[at]], axis=1)  # (g, 2q, 3)
+        if named:
+            # and polygons' corners: a placement's segments may all lie on one line
+            # (the bush's F -> S/////F), which leaves the roll about it to the fit
+            v0 = polygons.offsets[tree.p0[nodes]]
+            corners = int(polygons.offsets[tree.p1[nodes[0]]] - v0[0])
+            pick = np.unique(np.linspace(0, corners - 1, min(corners, FIT_SEGMENTS))
+                             .astype(np.int64))
+            if corners:
+                points = np.concatenate(
+                    [points, polygons.vertices[v0[:, None] + pick[None, :]]], axis=1)
         groups.append(_Group(nodes, points, _fit(points[0], points)))
-    return Placements(tree, tuple(groups))
+    return Placements(tree, tuple(groups), polygons if named else None)
 
 
 def regions(placed: Placements, span: np.ndarray | None = None) -> np.ndarray:
@@ -174,6 +199,9 @@ def find(placed: Placements | None, kept: Segments, facets: np.ndarray,
     owned: dict[int, list[int]] = {}
     for c in np.argsort(span[:, 0], kind="stable"):
         owned.setdefault(int(owner[c]), []).append(int(c))
+    if placed.polygons is not None:  # polygons after the kept capsules (Item)
+        for q, node in enumerate(_deepest(tree, polygons=True)):
+            owned.setdefault(int(node), []).append(len(kept) + q)
     children: dict[int, list[int]] = {}
     for node in range(1, len(tree.parent)):
         children.setdefault(int(tree.parent[node]), []).append(node)
@@ -196,17 +224,21 @@ def find(placed: Placements | None, kept: Segments, facets: np.ndarray,
         return items
 
     root = tuple(expand(0))
-    corners = _corners(kept)
+    corners = _corners(kept, placed.polygons)
     found = groups  # each matched against the groups as found, not as rewritten
     groups = [_as_moved(items, found[:k], corners) for k, items in enumerate(found)]
     copies = sum(it.transform is not None for g in (*groups, root) for it in g)
-    build = sorted({it.index for g in (*groups, root) for it in g if it.group < 0})
-    return Shared(tuple(groups), root, np.asarray(build, dtype=np.int64), copies)
+    build = sorted({it.index for g in (*groups, root) for it in g
+                    if it.group < 0 and it.index < len(kept)})
+    return Shared(tuple(groups), root, np.asarray(build, dtype=np.int64), copies,
+                  placed.polygons is not None)
 
 
-def _corners(kept: Segments) -> np.ndarray:
-    """(8, 3) float64 the corners of the box holding every kept capsule's axis."""
-    ends = np.vstack([kept.start, kept.end])
+def _corners(kept: Segments, polygons: Polygons | None = None) -> np.ndarray:
+    """(8, 3) float64 the corners of the box holding every kept capsule's axis (and
+    every vertex of ``polygons``)."""
+    ends = np.vstack([kept.start, kept.end]
+                     + ([polygons.vertices] if polygons is not None else []))
     lo, hi = ends.min(axis=0), ends.max(axis=0)
     return np.array([[(lo, hi)[(k >> a) & 1][a] for a in range(3)] for k in range(8)])
 
@@ -267,29 +299,35 @@ class _Tree:
     """The derivation's placements (nodes): node 0 is the axiom, every other one a
     module that still had ``k`` rewrites to go and drew at least two segments.
     key (p,) int64 the (symbol, k) of each; s0, s1 (p,) int64 the drawn segments
-    s0 .. s1 - 1 it drew; parent (p,) int64 (-1 for the axiom); parents come first."""
+    s0 .. s1 - 1 it drew; parent (p,) int64 (-1 for the axiom); parents come first;
+    p0, p1 (p,) int64 the polygons p0 .. p1 - 1 it closed."""
 
     key: np.ndarray
     s0: np.ndarray
     s1: np.ndarray
     parent: np.ndarray
+    p0: np.ndarray
+    p1: np.ndarray
 
 
 def _tree(axiom: str, succ: dict[str, str], n: int) -> _Tree | None:
-    drawn: dict[tuple[str, int], int] = {}
+    drawn: dict[tuple[str, int], tuple[int, int]] = {}
 
-    def count(sym: str, k: int) -> int:
+    def count(sym: str, k: int) -> tuple[int, int]:
+        """(segments, polygons) drawn by ``sym`` with k rewrites to go: its F and G,
+        and its ``}``, each of which closes a polygon (turtle.interpret)."""
         got = drawn.get((sym, k))
         if got is None:
             if k == 0 or sym not in succ:
-                got = int(sym in "FG")
+                got = (int(sym in "FG"), int(sym == "}"))
             else:
-                got = sum(count(c, k - 1) for c in succ[sym])
+                parts = [count(c, k - 1) for c in succ[sym]]
+                got = (sum(d for d, _ in parts), sum(q for _, q in parts))
             drawn[(sym, k)] = got
         return got
 
     def placement(sym: str, k: int) -> bool:
-        return k >= 1 and sym in succ and count(sym, k) >= 2
+        return k >= 1 and sym in succ and count(sym, k)[0] >= 2
 
     nodes: dict[tuple[str, int], int] = {}  # placements at and under (sym, k)
     for k in range(n + 1):  # bottom up: no deep recursion
@@ -299,42 +337,49 @@ def _tree(axiom: str, succ: dict[str, str], n: int) -> _Tree | None:
     if sum(nodes.get((c, n), 0) for c in axiom) >= MAX_NODES:
         return None  # known before walking them
 
-    def children(body: str, k: int) -> list[tuple[int, str, int]]:
-        """(offset, symbol, drawn) of the placements in ``body`` with k rewrites to go."""
-        out, off = [], 0
+    def children(body: str, k: int) -> list[tuple[int, int, str, int, int]]:
+        """(segment offset, polygon offset, symbol, segments, polygons) of the
+        placements in ``body`` with k rewrites to go."""
+        out, off, poff = [], 0, 0
         for c in body:
-            d = count(c, k)
+            d, q = count(c, k)
             if placement(c, k):
-                out.append((off, c, d))
+                out.append((off, poff, c, d, q))
             off += d
+            poff += q
         return out
 
     # every placement of (sym, k) has the same children: read once (the flower n = 7
     # has 19,532 placements of 7 kinds; walking each one's body took 0.13 s, 0.03 now)
-    made: dict[tuple[str, int], list[tuple[int, str, int]]] = {}
+    made: dict[tuple[str, int], list[tuple[int, int, str, int, int]]] = {}
     keys: dict[tuple[str, int], int] = {}
-    key, s0, s1, parent = [-1], [0], [sum(count(c, n) for c in axiom)], [-1]
+    key, s0, s1, parent = [-1], [0], [sum(count(c, n)[0] for c in axiom)], [-1]
+    p0, p1 = [0], [sum(count(c, n)[1] for c in axiom)]
     todo = [(0, children(axiom, n), n)]
     while todo:
         node, kids, k = todo.pop()
-        off = s0[node]
-        for at, c, d in kids:
+        off, poff = s0[node], p0[node]
+        for at, pat, c, d, q in kids:
             key.append(keys.setdefault((c, k), len(keys)))
             s0.append(off + at)
             s1.append(off + at + d)
+            p0.append(poff + pat)
+            p1.append(poff + pat + q)
             parent.append(node)
             sub = made.get((c, k))
             if sub is None:
                 sub = made[(c, k)] = children(succ[c], k - 1)
             todo.append((len(key) - 1, sub, k - 1))
-    return _Tree(*(np.asarray(a, dtype=np.int64) for a in (key, s0, s1, parent)))
+    return _Tree(*(np.asarray(a, dtype=np.int64) for a in (key, s0, s1, parent, p0, p1)))
 
 
-def _deepest(tree: _Tree) -> np.ndarray:
-    """(s,) int64 the deepest placement that draws each drawn segment."""
-    deepest = np.zeros(int(tree.s1[0]), dtype=np.int64)
+def _deepest(tree: _Tree, polygons: bool = False) -> np.ndarray:
+    """(s,) int64 the deepest placement that draws each drawn segment (or closes
+    each polygon)."""
+    lo, hi = (tree.p0, tree.p1) if polygons else (tree.s0, tree.s1)
+    deepest = np.zeros(int(hi[0]), dtype=np.int64)
     for node in range(1, len(tree.key)):  # parents first: children overwrite them
-        deepest[tree.s0[node]:tree.s1[node]] = node
+        deepest[lo[node]:hi[node]] = node
     return deepest
 
 
@@ -363,8 +408,13 @@ def _classes(placed: Placements, kept: Segments, facets: np.ndarray,
     reps: list[int] = []
     ends = np.stack([kept.start, kept.end], axis=1)  # (m, 2, 3)
     attrs = np.column_stack([kept.radius.view(np.int64), facets])
+    poly = placed.polygons
+    if poly is not None:
+        sizes = np.diff(poly.offsets)
     for group in placed.groups:
         nodes, pts = group.nodes, group.points
+        if poly is not None:  # each placement's polygons' vertices, one range
+            v0, v1 = poly.offsets[tree.p0[nodes]], poly.offsets[tree.p1[nodes]]
         # placements of one sub-structure never nest (they are the same number of
         # rewrites deep): each capsule lies in at most one, found by where it starts
         at = np.searchsorted(tree.s0[nodes], span[:, 0], side="right") - 1
@@ -388,6 +438,9 @@ def _classes(placed: Placements, kept: Segments, facets: np.ndarray,
                 theirs = inside[first[left[cand]][:, None] + np.arange(m)]  # (c, m)
                 same[cand] = (np.all(attrs[theirs] == attrs[mine], axis=(1, 2))
                               & _maps(rot[cand], shift[cand], ends[mine], ends[theirs]))
+            if poly is not None and v1[r] > v0[r]:
+                same &= _same_polygons(poly, sizes, tree, nodes[r], nodes[left], v0[r], v1[r],
+                                       v0[left], rot, shift, same)
             same[0] = True
             k = len(reps)
             reps.append(int(nodes[r]))
@@ -397,6 +450,27 @@ def _classes(placed: Placements, kept: Segments, facets: np.ndarray,
             motion[nodes[r]] = np.eye(3, 4)
             left = left[~same]
     return cls, np.asarray(reps, dtype=np.int64), motion
+
+
+def _same_polygons(poly: Polygons, sizes: np.ndarray, tree: _Tree, rep: int, nodes: np.ndarray,
+                   lo: int, hi: int, starts: np.ndarray, rot: np.ndarray, shift: np.ndarray,
+                   cand: np.ndarray) -> np.ndarray:
+    """(g,) bool: which of placements ``nodes`` (g,) hold the polygons of placement
+    ``rep`` (vertices lo .. hi - 1) moved by (g, 3, 3) ``rot``, (g, 3) ``shift``: as
+    many polygons of as many vertices each, every vertex the image of the same one to
+    EPS. Only ``cand`` (g,) bool are compared (the others are False)."""
+    out = np.zeros(len(nodes), dtype=bool)
+    own = sizes[tree.p0[rep]:tree.p1[rep]]
+    for i in np.flatnonzero(cand):
+        theirs = sizes[tree.p0[nodes[i]]:tree.p1[nodes[i]]]
+        out[i] = len(theirs) == len(own) and bool(np.all(theirs == own))
+    idx = np.flatnonzero(out)
+    if len(idx):
+        mine = poly.vertices[lo:hi]
+        at = starts[idx][:, None] + np.arange(hi - lo)[None, :]
+        moved = np.einsum("cij,qj->cqi", rot[idx], mine) + shift[idx][:, None, :]
+        out[idx] = np.max(np.linalg.norm(moved - poly.vertices[at], axis=2), axis=1) <= EPS
+    return out
 
 
 def _fit(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

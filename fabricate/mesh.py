@@ -89,11 +89,14 @@ class Sources:
     segments). Shared solids (union.shared) are placed as rigid copies, which carry
     the IDs of the capsules built: with ``kept`` (the section's kept capsules), a
     capsule run is named after the kept capsule its motion takes the built one onto,
-    and its section is the copy of the section that capsule is in.
+    and its section is the copy of the section that capsule is in. With ``plates``
+    ((q, 2, 3) float64: each plate's centre and first corner, the plates numbered
+    after the kept capsules as in ``ids``), so is a plate's run.
     """
 
     ids: Mapping[int, int]
     kept: Segments | None = None
+    plates: np.ndarray | None = None
     # the kept capsules' end points where each (copies, placement) puts them, as a
     # KD-tree: built once for the seven pieces of a placed whole, not seven times
     _targets: dict = field(default_factory=dict, compare=False, repr=False)
@@ -124,45 +127,57 @@ def _run_sources(run_ids: np.ndarray, sources: Sources | None) -> np.ndarray:
 
 
 def _stand_for(built: np.ndarray, motion: np.ndarray, sources: Sources, copies: int,
-               placement: tuple[np.ndarray, np.ndarray] | None
+               placement: tuple[np.ndarray, np.ndarray] | None, plates: bool = False
                ) -> tuple[np.ndarray, np.ndarray]:
-    """(r,) int64 kept capsule and (r,) int64 section each run stands for.
+    """(r,) int64 kept capsule (or plate) and (r,) int64 section each run stands for.
 
-    built : (r,) int64 built capsule of each run; motion : (r, 4, 3) its run
-    transform (rows: the images of x, y, z, then the translation). The kept
-    capsules of every section are moved where the whole went: turned about z into
-    their section, then by ``placement`` (R (3, 3), t (3,): p -> R p + t, None for
-    none). Matched by both end points, as two capsules can share a midpoint.
+    built : (r,) int64 built capsule (with ``plates``, plate) of each run; motion :
+    (r, 4, 3) its run transform (rows: the images of x, y, z, then the translation).
+    Two points of every kept capsule (its end points) or plate (Sources.plates) of
+    every section are moved where the whole went: turned about z into their section,
+    then by ``placement`` (R (3, 3), t (3,): p -> R p + t, None for none). Matched by
+    both points, as two capsules can share a midpoint.
     """
-    kept = sources.kept
-    tree = _targets(sources, copies, placement)
+    pairs = _pairs(sources, plates)
+    tree = _targets(sources, copies, placement, plates)
     rot, shift = motion[:, :3], motion[:, 3]
-    a = np.einsum("ri,rij->rj", kept.start[built], rot) + shift
-    b = np.einsum("ri,rij->rj", kept.end[built], rot) + shift
+    a = np.einsum("ri,rij->rj", pairs[built, 0], rot) + shift
+    b = np.einsum("ri,rij->rj", pairs[built, 1], rot) + shift
     d1, s1 = tree.query(np.hstack([a, b]))
     d2, s2 = tree.query(np.hstack([b, a]))
     dist, stands = np.minimum(d1, d2), np.where(d1 <= d2, s1, s2)
-    n = len(kept)
-    if len(dist) and (dist.max() > STAND_REACH
-                      or np.any(kept.radius[stands % n] != kept.radius[built])):
+    n = len(pairs)
+    if len(dist) and (dist.max() > STAND_REACH or (not plates and np.any(
+            sources.kept.radius[stands % n] != sources.kept.radius[built]))):
         raise GeometryError("a shared sub-structure was placed where no capsule is (a bug)")
     return stands % n, stands // n
 
 
-def _targets(sources: Sources, copies: int, placement: tuple[np.ndarray, np.ndarray] | None):
-    """The KD-tree of the kept capsules' end points (6-vectors) where each section's
-    copy lies, moved by ``placement`` (see :func:`_stand_for`): made once."""
+def _pairs(sources: Sources, plates: bool) -> np.ndarray:
+    """(n, 2, 3) float64 the two points :func:`_stand_for` matches: the kept capsules'
+    end points, or the plates' centres and first corners."""
+    if plates:
+        return sources.plates
+    return np.stack([sources.kept.start, sources.kept.end], axis=1)
+
+
+def _targets(sources: Sources, copies: int, placement: tuple[np.ndarray, np.ndarray] | None,
+             plates: bool = False):
+    """The KD-tree of the kept capsules' (or plates') two points (6-vectors, _pairs)
+    where each section's copy lies, moved by ``placement`` (see :func:`_stand_for`):
+    made once."""
     from .kdtree import cKDTree
 
-    kept = sources.kept
-    key = (copies, None if placement is None else placement[0].tobytes() + placement[1].tobytes())
+    key = (plates, copies,
+           None if placement is None else placement[0].tobytes() + placement[1].tobytes())
     tree = sources._targets.get(key)
     if tree is None:
+        pairs = _pairs(sources, plates)
         r, t = placement if placement is not None else (np.eye(3), np.zeros(3))
         targets = []
         for k in range(copies):
             turn = r @ rotation_z(360.0 * k / copies)
-            targets.append(np.hstack([kept.start @ turn.T + t, kept.end @ turn.T + t]))
+            targets.append(np.hstack([pairs[:, 0] @ turn.T + t, pairs[:, 1] @ turn.T + t]))
         tree = sources._targets[key] = cKDTree(np.vstack(targets))
     return tree
 
@@ -279,8 +294,10 @@ def from_pieces(core: m3d.Manifold, outer: m3d.Manifold, turns: np.ndarray, cut_
     keep_out = np.repeat(run_ids, per_run) != cut_id
     f_kept, seam_out = f_out[keep_out], np.unique(f_out[~keep_out])
     del f_out
-    if sources.kept is not None:
-        _targets(sources, copies, None)  # made here once, not on both threads
+    if sources.kept is not None:  # made here once, not on both threads
+        _targets(sources, copies, None)
+        if sources.plates is not None:
+            _targets(sources, copies, None, plates=True)
 
     def core_piece() -> tuple:
         v, f, ids, src, sec = _arrays(core.to_mesh64(), sources, copies, None)
@@ -459,9 +476,15 @@ def _run_meta(run_ids: np.ndarray, motion: np.ndarray, sources: Sources | None, 
         angle = np.degrees(np.arctan2(rot[:, 0, 1], rot[:, 0, 0])) % 360.0
         run_section = np.round(angle / (360.0 / copies)).astype(np.int64) % copies
     if sources is not None and sources.kept is not None:
-        cap = (run_source >= 0) & (run_source < len(sources.kept))
+        n = len(sources.kept)
+        cap = (run_source >= 0) & (run_source < n)
         run_source[cap], run_section[cap] = _stand_for(run_source[cap], motion[cap],
                                                        sources, copies, placement)
+        if sources.plates is not None:
+            plate = run_source >= n
+            k, run_section[plate] = _stand_for(run_source[plate] - n, motion[plate], sources,
+                                               copies, placement, plates=True)
+            run_source[plate] = n + k
     return run_source, run_section
 
 

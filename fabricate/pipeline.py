@@ -192,7 +192,8 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         # GIL; flower n = 7: 0.13 s of fits that ran after the reduction's 0.43 s)
         with ThreadPoolExecutor(1) as pool:
             placed = pool.submit(instances.placements, spec.lsystem.axiom,
-                                 spec.lsystem.grammar, iterations, base) if sharing else None
+                                 spec.lsystem.grammar, iterations, base, poly) \
+                if sharing else None
             plan_r = reduce.reduce(base, tol.chord_error)
             shared = None
             if placed is not None:
@@ -533,6 +534,16 @@ def _shared_plan(base: Segments, tol: Tolerances, copies: int,
     return within, again
 
 
+def _anchors(poly: Polygons, owner: np.ndarray) -> np.ndarray:
+    """(q, 2, 3) float64 the centre and first corner of the polygon of each plate
+    (``owner`` (q,) int64, solids.plates): where mesh.Sources finds a copied plate."""
+    out = np.empty((len(owner), 2, 3))
+    for k, i in enumerate(owner.tolist()):
+        pts = poly.vertices[poly.offsets[i]:poly.offsets[i + 1]]
+        out[k] = pts.mean(axis=0), pts[0]
+    return out
+
+
 def plate_thickness(tol: Tolerances) -> float:
     """How thick (mm) polygons print as plates: PLATE_FEATURES minimum features."""
     return PLATE_FEATURES * 2.0 * tol.min_radius
@@ -672,6 +683,7 @@ def _solidify_verified(seg: Segments, facets: np.ndarray, poly: Polygons, copies
     roll = rng.uniform(0.0, 2.0 * np.pi, len(seg))
     plate_parts, plate_owner = solids.plates(poly, thickness)
     plate_owner = np.asarray(plate_owner, dtype=np.int64)
+    plate_keys = len(seg) + plate_owner  # the plan's items' names (instances.Item)
     # Products are made ahead only of symmetric wholes: theirs come out clean (the
     # flower n = 5..7 and the seed tree mend nothing; the flower n = 5 at 0.1 mm
     # mends 4 defects, and its products are made again). Without symmetry mending
@@ -702,8 +714,10 @@ def _solidify_verified(seg: Segments, facets: np.ndarray, poly: Polygons, copies
         for k, p in enumerate(plate_parts):
             id_to_source[p.original_id()] = len(seg) + k
         # copies named from their motions where sub-structures are shared
-        sources = Sources(id_to_source) if shared is None else Sources(id_to_source, seg)
-        exact, cut = _section(parts, plate_parts, shared, copies, plan)
+        sources = Sources(id_to_source) if shared is None else Sources(
+            id_to_source, seg,
+            _anchors(poly, plate_owner) if shared.plates and len(plate_owner) else None)
+        exact, cut = _section(parts, plate_parts, shared, copies, plan, plate_keys)
         # The section is not checked on its own before it is placed: since slivers
         # are collapsed (as the unions make them) it came out clean in every symmetric
         # build measured (the flower n = 3..5 at radius 0.4 and 0.8 mm and
@@ -713,7 +727,8 @@ def _solidify_verified(seg: Segments, facets: np.ndarray, poly: Polygons, copies
         # The section's solid is handed on, not kept here: placed, it is freed before
         # the whole is checked (about 450 bytes a triangle; flower n = 7 160 MB). A
         # fallback or a re-roll makes it again.
-        section = _Once(exact, lambda: _section(parts, plate_parts, shared, copies, plan)[0])
+        section = _Once(exact, lambda: _section(parts, plate_parts, shared, copies, plan,
+                                                plate_keys)[0])
         del exact
         solid, info, mesh, v = _whole(section, copies, plan, tol, sources, cut, keep_solid,
                                       rho, on_whole)
@@ -757,9 +772,10 @@ class _Once:
 
 
 def _section(parts: list, plate_parts: list, shared: instances.Shared | None, copies: int,
-             plan: _Plan) -> tuple[Any, float | None]:
+             plan: _Plan, plate_keys: np.ndarray | None = None) -> tuple[Any, float | None]:
     """The union of one section (of ``parts`` and ``plate_parts``, or of the shared
-    sub-structures) and the height it was cut flat at (:func:`_section_trim`), or
+    sub-structures; ``plate_keys`` (q,) int64 name the plates as the plan's items do,
+    where it holds them) and the height it was cut flat at (:func:`_section_trim`), or
     None. With symmetry it is cut where its base will be, its slivers collapsed as
     its unions made them (solids.capsules' tolerance); without, only where
     sub-structures are shared (the whole is cut in _finish
@@ -772,7 +788,12 @@ def _section(parts: list, plate_parts: list, shared: instances.Shared | None, co
         # the flower's section so cut left 6 defects to mend (n = 5: 3.35 -> 4.23 s,
         # 5 rounds), and the runs of the cut faces, turned with the copies, would
         # name other sections than their own
-        exact, cut = union.shared(shared, dict(zip(shared.build.tolist(), parts)), plate_parts,
+        table = dict(zip(shared.build.tolist(), parts))
+        extra = plate_parts
+        if shared.plates:
+            table.update(zip(plate_keys.tolist(), plate_parts))
+            extra = []
+        exact, cut = union.shared(shared, table, extra,
                                   (lambda box: _section_trim(box, plan)) if copies == 1 else None)
     if copies > 1:
         # a flat base is cut here, before the checks: the section checked is the

@@ -215,7 +215,9 @@ def plates(poly: Polygons, thickness: float) -> tuple[list[m3d.Manifold], list[i
         plate = section.extrude(thickness).translate((0.0, 0.0, -thickness / 2.0))
         # columns: images of the local x, y, z axes, then the translation
         frame = np.column_stack([u, v, w, c])
-        plate = plate.transform(frame)
+        # an original of its own, whose ID its triangles carry (moved, an extrusion
+        # keeps the ID the extrusion made, and reports none)
+        plate = plate.transform(frame).as_original()
         if not plate.is_empty():
             parts.append(plate)
             owner.append(i)

@@ -53,7 +53,8 @@ def shared(plan: Shared, parts: Mapping[int, m3d.Manifold],
            ) -> tuple[m3d.Manifold, float | None]:
     """One section from ``plan`` (:func:`instances.find`): each shared solid unioned
     once, then placed as rigid copies; ``parts`` maps kept capsules to their solids
-    (every one in ``plan.build``), ``extra`` joins the section's own union.
+    (every one in ``plan.build``) and the plan's plates (instances.Item) to theirs
+    (a polygon with no area has none), ``extra`` joins the section's own union.
 
     ``cut_at`` is given the section's bounding box ((6,) float64, lowest corner
     first) and answers a height to cut it flat at, or None. Where every copy placed
@@ -75,35 +76,39 @@ def shared(plan: Shared, parts: Mapping[int, m3d.Manifold],
         g = made[item.group]
         return g if item.transform is None else g.transform(item.transform)
 
+    def present(items: tuple[Item, ...]) -> list[Item]:
+        return [it for it in items if it.group >= 0 or it.index in parts]
+
+    root = present(plan.root)
     for items in plan.groups:
-        done.append(_batch([solid(it) for it in items]))
+        done.append(_batch([solid(it) for it in present(items)]))
     flat = cut_at is not None and all(it.transform is None or _keeps_z(it.transform)
-                                      for it in plan.root)
-    box = _root_box(plan, parts, done, extra) if flat else None
+                                      for it in root)
+    box = _root_box(root, parts, done, extra) if flat else None
     cut = None if box is None else cut_at(box)
     if cut is None:
-        return _batch([solid(it) for it in plan.root] + list(extra)), None
+        return _batch([solid(it) for it in root] + list(extra)), None
 
     def below(p: m3d.Manifold) -> m3d.Manifold:
         # parts wholly above the plane are left as they are
         return p.trim_by_plane((0.0, 0.0, 1.0), cut) if p.bounding_box()[2] < cut else p
 
-    at_root = {it.group for it in plan.root if it.group >= 0}
+    at_root = {it.group for it in root if it.group >= 0}
     cut_groups = [below(g) if k in at_root else g for k, g in enumerate(done)]
     return _batch([below(parts[it.index]) if it.group < 0 else solid(it, cut_groups)
-                   for it in plan.root] + [below(p) for p in extra]), cut
+                   for it in root] + [below(p) for p in extra]), cut
 
 
-def _root_box(plan: Shared, parts: Mapping[int, m3d.Manifold], done: list[m3d.Manifold],
+def _root_box(root: Sequence[Item], parts: Mapping[int, m3d.Manifold], done: list[m3d.Manifold],
               extra: Sequence[m3d.Manifold]) -> np.ndarray | None:
     """(6,) float64 lowest then highest corner of the bounding box of the union of
-    ``plan.root`` and ``extra`` (None where it is empty): that of their boxes, as
+    ``root`` and ``extra`` (None where it is empty): that of their boxes, as
     each part's extremes lie on the union. A placed copy's box is read off the shared
     solid's vertices moved, in numpy: manifold3d would make the moved copy for it,
     and the cut places others."""
     boxes = [p.bounding_box() for p in extra]
     points: dict[int, np.ndarray] = {}
-    for it in plan.root:
+    for it in root:
         if it.group < 0:
             boxes.append(parts[it.index].bounding_box())
         elif it.transform is None:

@@ -112,6 +112,28 @@ def test_every_triangle_has_the_colour_of_a_capsule_it_touches(depth_build, tmp_
         assert np.abs(dist - r).min() <= X1C.tolerance + 0.05, i
 
 
+def test_a_leaf_has_the_colour_of_its_polygon(tmp_path):
+    # a strand of colour 0 and a leaf of colour 1 ({f+f+f} after '): the plate's
+    # triangles name its polygon, whose colour they take in the 3MF
+    s = spec.loads('name = "leaf"\n[lsystem]\naxiom = "F[\'{f+f+f}]"\niterations = 0\n'
+                   'angle = 90\n[turtle]\nstep = 10\nradius = 1\nheading = [1, 0, 0]\n'
+                   'up = [0, 0, 1]\n[print]\nbase = "none"\n')
+    b = pipeline.build(s, X1C, tmp_path)
+    assert b.report["colors"] == 2
+    model, _ = read_3mf_strict((tmp_path / "leaf.3mf").read_bytes(), tmp_path)
+    (obj,) = mesh_objects(model)
+    v = np.array([p.Coordinates[0:3] for p in obj.GetVertices()])
+    f = np.array([t.Indices[0:3] for t in obj.GetTriangleIndices()])
+    cols = np.array(triangle_colors(obj, model))
+    c = v[f].mean(axis=1) - v.min(axis=0)  # the strand runs 1 .. 11 mm in x, 0 .. 2 in y
+    palette = [tuple(int(h[i:i + 2], 16) for i in (1, 3, 5)) + (255,)
+               for h in b.report["palette"]]
+    strand, leaf = c[:, 0] < 9, (c[:, 0] > 13) & (c[:, 1] > 4)
+    assert strand.sum() > 50 and leaf.sum() >= 4
+    assert {tuple(x) for x in cols[strand]} == {palette[0]}
+    assert {tuple(x) for x in cols[leaf]} == {palette[1]}
+
+
 def test_thumbnail_is_a_png_with_the_opc_relationship(depth_build):
     _, _, out = depth_build
     z = zipfile.ZipFile(out / "c.3mf")

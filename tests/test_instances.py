@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import replace
+from pathlib import Path
 
 import manifold3d as m3d
 import numpy as np
@@ -19,6 +20,7 @@ from fabricate.segments import rotation_z
 from conftest import paper_flower, write_spec
 
 TOL = Tolerances.from_profile(profiles.load("prusa-mk4"))
+SAMPLES = Path(__file__).resolve().parent.parent / "samples"
 
 
 def _section(text: str):
@@ -425,6 +427,72 @@ def test_every_triangle_names_the_capsule_it_lies_on():
     copied = canon != np.arange(len(canon))
     assert copied.sum() > 0.5 * len(canon) and not np.isin(np.flatnonzero(copied),
                                                           shared.build).any()
+
+
+def test_leaves_are_shared_with_the_placements_they_are_drawn_in_and_keep_their_names():
+    # ABOP 1.25's bush at n = 5: each leaf (a polygon) is placed with the sub-structure
+    # that draws it, so a shared solid holds its leaves; every placed plate is one of
+    # the section's, once, and every plate triangle names the leaf it lies on
+    s = spec.load(SAMPLES / "abop-1.25-bush.toml")
+    s = replace(s, lsystem=replace(s.lsystem, iterations=5))
+    mods, n = pipeline.derive(s)
+    drawn, poly = turtle.interpret(mods, s.turtle, s.lsystem.angle, n)
+    drawn = replace(drawn, radius=np.maximum(drawn.radius, TOL.min_radius))
+    placed = instances.placements(s.lsystem.axiom, s.lsystem.grammar, n, drawn, poly)
+    assert placed.polygons is not None and len(poly) == 135
+    r = reduce.reduce(drawn, TOL.chord_error)
+    shared = instances.find(placed, r.segments, r.facets, r.span)
+    assert shared.plates and shared.copies > 0
+    m = len(r.segments)
+    where = []  # (polygon, motion) of every plate the plan places
+
+    def walk(items, motion):
+        for it in items:
+            t = motion if it.transform is None else motion @ np.vstack([it.transform,
+                                                                         [0, 0, 0, 1]])
+            if it.group >= 0:
+                walk(shared.groups[it.group], t)
+            elif it.index >= m:
+                where.append((it.index - m, t))
+
+    walk(shared.root, np.eye(4))
+    assert len(where) == len(poly)
+    centre = np.array([poly.vertices[poly.offsets[q]:poly.offsets[q + 1]].mean(axis=0)
+                       for q in range(len(poly))])
+    moved = np.array([t[:3, :3] @ centre[q] + t[:3, 3] for q, t in where])
+    dist, hit = cKDTree(centre).query(moved)
+    assert dist.max() < 1e-6 and sorted(hit.tolist()) == list(range(len(poly)))
+    built = {q for q, t in where if np.allclose(t, np.eye(4))}
+    assert len(built) < len(poly) / 2  # most leaves are placed as copies
+
+    caps = solids.capsules(r.segments.select(shared.build), TOL.chord_error,
+                           np.zeros(len(shared.build)), r.facets[shared.build])
+    thick = pipeline.plate_thickness(TOL)
+    plates, owner = solids.plates(poly, thick)
+    ids = {p.original_id(): int(i) for i, p in zip(shared.build, caps)}
+    ids.update({p.original_id(): m + k for k, p in enumerate(plates)})
+    table = dict(zip(shared.build.tolist(), caps))
+    table.update({m + q: p for q, p in zip(owner, plates)})
+    solid = union.shared(shared, table)[0]
+    flat = union.section(solids.capsules(r.segments, TOL.chord_error, np.zeros(m), r.facets)
+                         + plates)
+    assert solid.status() == m3d.Error.NoError
+    assert len(solid.decompose()) == len(flat.decompose())
+    assert abs(solid.volume() - flat.volume()) / flat.volume() < 0.01
+    anchors = pipeline._anchors(poly, np.asarray(owner))
+    mesh = from_manifold(solid, Sources(ids, r.segments, anchors))
+    leaf = mesh.source >= m
+    assert leaf.sum() > 0 and len(np.unique(mesh.source[leaf])) > 0.9 * len(plates)
+    # each plate triangle lies on the plate of the polygon it names: within half the
+    # plate's thickness of that polygon's plane
+    q = np.asarray(owner)[mesh.source[leaf] - m]
+    normal = np.array([np.cross(*(poly.vertices[poly.offsets[i] + 1:poly.offsets[i] + 3]
+                                  - poly.vertices[poly.offsets[i]])) for i in range(len(poly))])
+    normal /= np.linalg.norm(normal, axis=1)[:, None]
+    c = mesh.triangles[leaf].mean(axis=1)
+    off = np.abs(np.einsum("ij,ij->i", c - centre[q], normal[q]))
+    assert off.max() <= thick / 2 + 1e-3
+    assert np.max(np.linalg.norm(c - centre[q], axis=1)) < 5.0  # its own leaf, not another
 
 
 def test_copies_at_other_depths_keep_their_colours(tmp_path, monkeypatch):
