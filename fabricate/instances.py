@@ -130,7 +130,7 @@ def placements(axiom: str, grammar: Grammar, iterations: int,
         return None
     # the turtle drops polygons of fewer than three distinct vertices, and a ``}`` with
     # none open closes nothing: then the ranges do not name the polygons
-    named = polygons is not None and len(polygons) and tree.p1[0] == len(polygons)
+    named = polygons is not None and 0 < len(polygons) == tree.p1[0]
     groups = []
     order = np.lexsort((tree.s0[1:], tree.key[1:])) + 1
     bounds = np.flatnonzero(np.diff(tree.key[order])) + 1
@@ -149,8 +149,9 @@ def placements(axiom: str, grammar: Grammar, iterations: int,
             pick = np.unique(np.linspace(0, corners - 1, min(corners, FIT_SEGMENTS))
                              .astype(np.int64))
             if corners:
-                points = np.concatenate(
-                    [points, polygons.vertices[v0[:, None] + pick[None, :]]], axis=1)
+                # clipped: a placement with fewer corners then fits badly (not a copy)
+                at = np.minimum(v0[:, None] + pick[None, :], len(polygons.vertices) - 1)
+                points = np.concatenate([points, polygons.vertices[at]], axis=1)
         groups.append(_Group(nodes, points, _fit(points[0], points)))
     return Placements(tree, tuple(groups), polygons if named else None)
 

@@ -188,13 +188,20 @@ def capsules(seg: Segments, chord_error: float, roll: np.ndarray,
     return [p.set_tolerance(tolerance) if tolerance > 0 else p for p in made]
 
 
+# Plates grow by this much (mm) about their outlines: leaves that share an edge or a
+# corner (a planar plant on a lattice of its angles: ABOP-style leaves at 45° or 60°)
+# then overlap instead of touching, where the union kept both side walls back to back
+# (12 crossing faces once rounded) or met along one edge (non-manifold).
+PLATE_GROWTH = 1e-3
+
+
 def plates(poly: Polygons, thickness: float) -> tuple[list[m3d.Manifold], list[int]]:
     """Each polygon as one plate ``thickness`` mm thick, centred on the polygon's plane.
 
     The polygon (convex or not) is projected onto its best-fit plane (Newell's
     normal), filled with manifold3d's cross-section (even-odd: a self-crossing
-    outline still gives a valid region), extruded, and moved into place.
-    Polygons with no area give nothing.
+    outline still gives a valid region), grown by PLATE_GROWTH (mitred), extruded,
+    and moved into place. Polygons with no area give nothing.
 
     Returns the plates and, for each, the index of its polygon.
     """
@@ -212,6 +219,7 @@ def plates(poly: Polygons, thickness: float) -> tuple[list[m3d.Manifold], list[i
         section = m3d.CrossSection([flat], m3d.FillRule.EvenOdd)
         if section.area() <= 1e-12:
             continue
+        section = section.offset(PLATE_GROWTH, m3d.JoinType.Miter, 2.0)
         plate = section.extrude(thickness).translate((0.0, 0.0, -thickness / 2.0))
         # columns: images of the local x, y, z axes, then the translation
         frame = np.column_stack([u, v, w, c])

@@ -495,6 +495,25 @@ def test_leaves_are_shared_with_the_placements_they_are_drawn_in_and_keep_their_
     assert np.max(np.linalg.norm(c - centre[q], axis=1)) < 5.0  # its own leaf, not another
 
 
+@pytest.mark.parametrize("leaf, named", [("{+f-f-f}", True), ("{f}", False)])
+def test_polygons_are_named_by_placement_only_where_every_one_was_drawn(tmp_path, leaf, named):
+    # each } closes a polygon, unless the turtle drops it (fewer than three distinct
+    # corners): then the placements' polygon ranges would name the wrong ones, and the
+    # plates join the section's own union; either way the build is one closed body
+    text = ('name = "leafy"\n[lsystem]\naxiom = "A"\niterations = 3\nangle = 60\n'
+            f'rules = ["A -> FF[+A{{+f-f-f}}][-A{leaf}]FF"]\n'
+            "[turtle]\nstep = 4\nradius = 0.5\nheading = [1, 0, 0]\nup = [0, 0, 1]\n")
+    s = spec.loads(text)
+    mods, n = pipeline.derive(s)
+    drawn, poly = turtle.interpret(mods, s.turtle, s.lsystem.angle, n)
+    placed = instances.placements(s.lsystem.axiom, s.lsystem.grammar, n, drawn, poly)
+    assert len(poly) == (14 if named else 7) and (placed.polygons is not None) == named
+    b = pipeline.build(s, profiles.load("prusa-mk4"), tmp_path)
+    assert b.report["polygons"] == len(poly) and b.report["shared"]["copies"] > 0
+    stl = trimesh.load(tmp_path / "leafy.stl")
+    assert stl.is_watertight and stl.is_volume and len(stl.split(only_watertight=False)) == 1
+
+
 def test_copies_at_other_depths_keep_their_colours(tmp_path, monkeypatch):
     text = paper_flower(4, 60, 0.4, copies=6)
     built = _build(tmp_path, text, "shared")

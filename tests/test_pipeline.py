@@ -74,6 +74,22 @@ def test_thin_strands_are_thickened_to_the_minimum_feature():
     assert float(min(hi - lo)) == pytest.approx(MK4.min_feature, abs=2 * MK4.tolerance)
 
 
+@pytest.mark.parametrize("angle, leaves", [(45, "{+f-f-f}][-A{-f+f+f}"),
+                                           (60, "{+f-f-f}][-A{+f-f-f}")])
+def test_flat_leaves_that_meet_on_the_plant_s_lattice_make_one_clean_solid(tmp_path, angle,
+                                                                             leaves):
+    # a planar plant whose angle tiles the plane: its leaves share edges and corners
+    # exactly (before plates grew by solids.PLATE_GROWTH, 12 of 60 such plants failed
+    # with crossing faces or a non-manifold edge)
+    s = spec.loads(f'name = "flat"\n[lsystem]\naxiom = "A"\niterations = 3\n'
+                   f'angle = {angle}\nrules = ["A -> FF[+A{leaves}]FF"]\n[turtle]\n'
+                   "step = 4\nradius = 0.5\nheading = [1, 0, 0]\nup = [0, 0, 1]\n")
+    b = pipeline.build(s, MK4, tmp_path)
+    assert b.report["polygons"] == 14 and b.report["bodies"] == 1
+    stl = trimesh.load(tmp_path / "flat.stl")
+    assert stl.is_watertight and stl.is_volume and len(stl.split(only_watertight=False)) == 1
+
+
 def test_polygons_become_part_of_the_one_solid():
     s = spec.loads('[lsystem]\naxiom = "F[{f+f+f}]"\niterations = 0\nangle = 90\n'
                    "[turtle]\nstep = 10\nradius = 1\nheading = [1, 0, 0]\nup = [0, 0, 1]\n")

@@ -145,3 +145,31 @@ def test_capsules_at_a_tolerance_are_the_same_capsules_and_their_union_keeps_it(
         fewer += u_at.num_tri() < u_own.num_tri()
         assert abs(u_at.volume() - u_own.volume()) <= 1e-6 * u_own.volume()
     assert fewer >= 2  # the slivers collapsed as the union made them
+
+
+@pytest.mark.parametrize("second, shared", [
+    ([[10, 0, 0], [20, 0, 0], [20, 10, 0], [10, 10, 0]], "edge"),
+    ([[10, 10, 0], [20, 10, 0], [20, 20, 0], [10, 20, 0]], "corner"),
+])
+def test_plates_that_share_an_edge_or_a_corner_overlap_into_one_clean_body(second, shared):
+    # flat leaves on a lattice of the plant's angles meet exactly: touching, the union
+    # kept both side walls back to back or met along one edge; grown by PLATE_GROWTH
+    # they overlap, and the union is one closed body: the two grown squares, less
+    # their overlap
+    import trimesh
+
+    from fabricate.segments import Polygons
+    v = np.array([[0, 0, 0], [10, 0, 0], [10, 10, 0], [0, 10, 0]] + second, dtype=float)
+    poly = Polygons(v, np.array([0, 4, 8]), np.zeros(2, np.int64), np.zeros(2, np.int64),
+                    np.zeros(2, np.int64))
+    parts, owner = solids.plates(poly, 0.9)
+    assert owner == [0, 1]
+    mm = (parts[0] + parts[1]).to_mesh64()
+    mesh = trimesh.Trimesh(np.asarray(mm.vert_properties)[:, :3], np.asarray(mm.tri_verts))
+    assert mesh.is_watertight and mesh.is_volume and len(mesh.split(only_watertight=False)) == 1
+    _, uses = np.unique(mesh.edges_sorted, axis=0, return_counts=True)
+    assert np.all(uses == 2)  # no edge where the two plates meet alone
+    g = solids.PLATE_GROWTH
+    side = 10 + 2 * g
+    overlap = 2 * g * side if shared == "edge" else (2 * g) ** 2
+    assert mesh.volume == pytest.approx(0.9 * (2 * side ** 2 - overlap), rel=1e-9)
