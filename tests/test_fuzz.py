@@ -146,3 +146,33 @@ def test_flat_plants_cut_in_parts_are_the_plants_cut_whole(text):
 @given(text=flat_plant())
 def test_flat_plants_long_run(text):
     check_flat(text)
+
+
+LEAVES = ("{+f-f-f}", "{-f+f+f}", "{+f-ff-f}", "{.+f.-f.-f.}", "{&f^f^f}", "{+f-f-f-f}",
+          "{-f++f++f}")
+
+
+@st.composite
+def leafy_plant(draw):
+    """A plant with a leaf (a polygon, printed as a plate) on each branch, flat or
+    pitched, at angles that often tile the plane, so that leaves meet exactly."""
+    a, b = draw(st.sampled_from(LEAVES)), draw(st.sampled_from(LEAVES))
+    body = draw(st.sampled_from([f"FF[+A{a}][-A{b}]FF", f"F[+A{a}]F[-A{b}]A",
+                                 f"F[&A{a}]/[^A{b}]F", f"FF[+A{a}]F[-A]{b}"]))
+    return (f'[lsystem]\naxiom = "A"\niterations = {draw(st.integers(2, 3))}\n'
+            f"angle = {draw(st.sampled_from([22.5, 30, 36, 45, 60, 72, 90, 120]))}\n"
+            f'rules = ["A -> {body}"]\n[turtle]\nstep = {draw(st.sampled_from([2, 4, 7]))}\n'
+            f"radius = {draw(st.sampled_from([0.2, 0.5, 1.0]))}\n"
+            "heading = [1, 0, 0]\nup = [0, 0, 1]\n")
+
+
+@settings(max_examples=60, **SETTINGS)
+@given(text=leafy_plant())
+def test_leafy_plants_build_into_one_clean_solid(text):
+    # a valid plant must build: no error is a clean outcome here (43 of 60 such
+    # plants failed as "not a clean solid" before plates grew, solids.PLATE_GROWTH)
+    built = pipeline.build(spec.loads(text), MK4, None, preview_png=False)
+    r = built.report
+    assert r["watertight"] and r["bodies"] == 1 and r["self_intersecting_faces"] == 0
+    mesh = trimesh.Trimesh(built.mesh.vertices, built.mesh.faces, process=False)
+    assert mesh.is_watertight and mesh.is_winding_consistent and mesh.body_count == 1
