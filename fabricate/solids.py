@@ -200,8 +200,10 @@ def plates(poly: Polygons, thickness: float) -> tuple[list[m3d.Manifold], list[i
 
     The polygon (convex or not) is projected onto its best-fit plane (Newell's
     normal), filled with manifold3d's cross-section (even-odd: a self-crossing
-    outline still gives a valid region), grown by PLATE_GROWTH (mitred), extruded,
-    and moved into place. Polygons with no area give nothing.
+    outline still gives a valid region), grown by PLATE_GROWTH (mitred, squared past
+    twice that: mitres up to 20 times it made 3 % fewer triangles on the bush, but a
+    sliver of a leaf at 22.5° a spike whose faces crossed), extruded, and moved into
+    place. Polygons with no area give nothing.
 
     Returns the plates and, for each, the index of its polygon.
     """
