@@ -85,7 +85,8 @@ def orient(solid: m3d.Manifold, max_overhang: float,
     for rx, ry in ORIENTATIONS:
         r = rotation_matrix(rx, ry)
         z = centre @ r.T[:, 2]
-        over.append(float(area[steep(unit @ r.T[:, 2], z - z.min(), max_overhang, near_bed)].sum()))
+        down = steep(unit @ r.T[:, 2], z - z.min(), max_overhang, near_bed)
+        over.append(float(area[down].sum()))
     best = ORIENTATIONS[next(k for k, a in enumerate(over) if a <= min(over) + ORIENT_TIE_MM2)]
     return (solid.rotate((float(best[0]), float(best[1]), 0.0)) if best != (0, 0) else solid), best
 
