@@ -119,7 +119,10 @@ def apply_base(solid: m3d.Manifold, base: str, cut: float, plinth_height: float,
 
     ``flat`` cuts it with the plane ``cut`` mm above its lowest point; ``plinth``
     sinks its lowest ``overlap`` mm into a disc ``plinth_height`` mm thick under its
-    lowest region, a third of its width across (at least 16 mm, at most the bed).
+    lowest region, a third of its width across (at least 16 mm, at most the bed),
+    centred on its points near the bottom within half the disc's radius of the lowest:
+    centred on all of them, the disc of a figure with low tips at both ends (two
+    copies standing) lay between the tips and held nothing.
     Returns the solid and the operations done, for :func:`replay`.
     """
     box = np.asarray(solid.bounding_box(), dtype=np.float64)
@@ -130,9 +133,13 @@ def apply_base(solid: m3d.Manifold, base: str, cut: float, plinth_height: float,
         size = box[3:] - box[:3]
         mm = solid.to_mesh64()
         v = np.asarray(mm.vert_properties)[:, :3]
-        low = v[v[:, 2] <= box[2] + max(overlap, 1.0)]
-        cx, cy = low[:, 0].mean(), low[:, 1].mean()
         radius = min(max(8.0, max(size[0], size[1]) / 6.0), min(build_volume[:2]) / 2.0 - 1.0)
+        low = v[v[:, 2] <= box[2] + max(overlap, 1.0)]
+        # the mean of points within r of the lowest lies within r of it: well inside
+        # the disc's polygon at half its radius
+        lowest = v[int(np.argmin(v[:, 2])), :2]
+        low = low[np.hypot(low[:, 0] - lowest[0], low[:, 1] - lowest[1]) <= radius / 2.0]
+        cx, cy = low[:, 0].mean(), low[:, 1].mean()
         disc = m3d.Manifold.cylinder(plinth_height, radius, radius, 96).translate(
             (float(cx), float(cy), 0.0))
         ops += [("translate", (0.0, 0.0, plinth_height - overlap - float(box[2]))),

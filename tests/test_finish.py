@@ -186,3 +186,22 @@ def test_motion_moves_points_where_replay_moves_the_solid():
     moved = before @ r.T + t
     # the same points, in whatever order manifold3d keeps them
     assert np.abs(np.sort(moved, axis=0) - np.sort(after, axis=0)).max() < 1e-12
+
+
+def test_a_plinth_holds_the_lowest_point_of_a_figure_low_at_both_ends(tmp_path):
+    # two copies of a strand running out and down from the axis: its lowest points are
+    # the two tips, 115 mm apart; a disc centred between them (the mean of every low
+    # point) held nothing, and the plinth came out a body of its own
+    s = spec.loads('name = "vee"\n[lsystem]\naxiom = "F"\niterations = 0\nangle = 0\n'
+                   "[turtle]\nstep = 60\nradius = 1\n"
+                   "heading = [0.9578262852, 0, -0.2873478856]\nup = [0, 1, 0]\n"
+                   '[symmetry]\ncopies = 2\n[print]\nbase = "plinth"\n')
+    b = pipeline.build(s, MK4, tmp_path)
+    assert b.report["base"] == "plinth" and b.report["bodies"] == 1
+    stl = trimesh.load(tmp_path / "vee.stl")
+    assert stl.is_watertight and len(stl.split(only_watertight=False)) == 1
+    # the disc (the faces on the bed) lies under one tip, not between the two
+    lo, hi = stl.bounds
+    bed = stl.triangles_center[stl.triangles_center[:, 2] < 1e-6]
+    centre_x = (lo[0] + hi[0]) / 2
+    assert len(bed) and np.abs(bed[:, 0] - centre_x).min() > 20
