@@ -16,6 +16,11 @@ import numpy as np
 from . import finish
 
 
+# What the solid holds beyond the colours' regions is kept where it is thicker than this
+# on average (volume / area, mm): a plinth is millimetres, a film of rounding nanometres.
+REST_FILM = 1e-3
+
+
 def regions(parts: Sequence[m3d.Manifold], part_keys: np.ndarray, mode: str, copies: int,
             solid: m3d.Manifold, ops: list[tuple],
             limit: int) -> tuple[list[tuple[int, m3d.Manifold]], int]:
@@ -54,7 +59,11 @@ def regions(parts: Sequence[m3d.Manifold], part_keys: np.ndarray, mode: str, cop
     for key, cover in covers:
         out.append((key, cover - taken))
         taken = taken + cover
-    rest = solid - taken  # the plinth, if any
-    if not rest.is_empty() and rest.volume() > 1e-9 * solid.volume():
-        out[0] = (out[0][0], out[0][1] + rest)
+    # the plinth, if any, less the films where the solid's own union and the colours'
+    # differ by rounding (thinner than REST_FILM: added to the first colour, the seed
+    # tree's thousands of them left it with 29,594 non-manifold edges)
+    rest = [p for p in (solid - taken).decompose()
+            if p.volume() > REST_FILM * p.surface_area()]
+    if rest:
+        out[0] = (out[0][0], m3d.Manifold.batch_boolean([out[0][1]] + rest, m3d.OpType.Add))
     return [(k, r) for k, r in out if not r.is_empty()], merged
