@@ -174,10 +174,7 @@ def regions(placed: Placements, span: np.ndarray | None = None) -> np.ndarray:
     held = np.bincount(_owners(tree, span), minlength=len(tree.key))
     for node in range(len(tree.key) - 1, 0, -1):  # children come after their parents
         held[tree.parent[node]] += held[node]
-    deepest = np.zeros(int(tree.s1[0]), dtype=np.int64)
-    for node in np.flatnonzero(held[1:]) + 1:  # parents first: children overwrite them
-        deepest[tree.s0[node]:tree.s1[node]] = node
-    return deepest
+    return _deepest(tree, among=np.flatnonzero(held[1:]) + 1)
 
 
 def find(placed: Placements | None, kept: Segments, facets: np.ndarray,
@@ -374,13 +371,14 @@ def _tree(axiom: str, succ: dict[str, str], n: int) -> _Tree | None:
     return _Tree(*(np.asarray(a, dtype=np.int64) for a in (key, s0, s1, parent, p0, p1)))
 
 
-def _deepest(tree: _Tree, polygons: bool = False) -> np.ndarray:
+def _deepest(tree: _Tree, polygons: bool = False,
+             among: np.ndarray | None = None) -> np.ndarray:
     """(s,) int64 the deepest placement that draws each drawn segment (or closes
-    each polygon)."""
+    each polygon), of all or only ``among`` (sorted node indices; else the root, 0)."""
     lo, hi = (tree.p0, tree.p1) if polygons else (tree.s0, tree.s1)
     deepest = np.zeros(int(hi[0]), dtype=np.int64)
-    for node in range(1, len(tree.key)):  # parents first: children overwrite them
-        deepest[lo[node]:hi[node]] = node
+    for node in range(1, len(tree.key)) if among is None else among:
+        deepest[lo[node]:hi[node]] = node  # parents first: children overwrite them
     return deepest
 
 
@@ -466,11 +464,10 @@ def _same_polygons(poly: Polygons, sizes: np.ndarray, tree: _Tree, rep: int, nod
         theirs = sizes[tree.p0[nodes[i]]:tree.p1[nodes[i]]]
         out[i] = len(theirs) == len(own) and bool(np.all(theirs == own))
     idx = np.flatnonzero(out)
-    if len(idx):
-        mine = poly.vertices[lo:hi]
+    if len(idx):  # each corner a one-point "axis" for _maps
         at = starts[idx][:, None] + np.arange(hi - lo)[None, :]
-        moved = np.einsum("cij,qj->cqi", rot[idx], mine) + shift[idx][:, None, :]
-        out[idx] = np.max(np.linalg.norm(moved - poly.vertices[at], axis=2), axis=1) <= EPS
+        out[idx] = _maps(rot[idx], shift[idx], poly.vertices[lo:hi, None],
+                         poly.vertices[at][:, :, None])
     return out
 
 

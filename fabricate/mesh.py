@@ -138,27 +138,28 @@ def _stand_for(built: np.ndarray, motion: np.ndarray, sources: Sources, copies: 
     then by ``placement`` (R (3, 3), t (3,): p -> R p + t, None for none). Matched by
     both points, as two capsules can share a midpoint.
     """
-    pairs = _pairs(sources, plates)
+    first, second = _pairs(sources, plates)
     tree = _targets(sources, copies, placement, plates)
     rot, shift = motion[:, :3], motion[:, 3]
-    a = np.einsum("ri,rij->rj", pairs[built, 0], rot) + shift
-    b = np.einsum("ri,rij->rj", pairs[built, 1], rot) + shift
+    a = np.einsum("ri,rij->rj", first[built], rot) + shift
+    b = np.einsum("ri,rij->rj", second[built], rot) + shift
     d1, s1 = tree.query(np.hstack([a, b]))
     d2, s2 = tree.query(np.hstack([b, a]))
     dist, stands = np.minimum(d1, d2), np.where(d1 <= d2, s1, s2)
-    n = len(pairs)
+    n = len(first)
     if len(dist) and (dist.max() > STAND_REACH or (not plates and np.any(
             sources.kept.radius[stands % n] != sources.kept.radius[built]))):
         raise GeometryError("a shared sub-structure was placed where no capsule is (a bug)")
     return stands % n, stands // n
 
 
-def _pairs(sources: Sources, plates: bool) -> np.ndarray:
-    """(n, 2, 3) float64 the two points :func:`_stand_for` matches: the kept capsules'
-    end points, or the plates' centres and first corners."""
+def _pairs(sources: Sources, plates: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The two points :func:`_stand_for` matches, (n, 3) float64 each: the kept
+    capsules' end points, or the plates' centres and first corners (views, not copies:
+    this runs for every piece of a placed whole)."""
     if plates:
-        return sources.plates
-    return np.stack([sources.kept.start, sources.kept.end], axis=1)
+        return sources.plates[:, 0], sources.plates[:, 1]
+    return sources.kept.start, sources.kept.end
 
 
 def _targets(sources: Sources, copies: int, placement: tuple[np.ndarray, np.ndarray] | None,
@@ -172,12 +173,12 @@ def _targets(sources: Sources, copies: int, placement: tuple[np.ndarray, np.ndar
            None if placement is None else placement[0].tobytes() + placement[1].tobytes())
     tree = sources._targets.get(key)
     if tree is None:
-        pairs = _pairs(sources, plates)
+        first, second = _pairs(sources, plates)
         r, t = placement if placement is not None else (np.eye(3), np.zeros(3))
         targets = []
         for k in range(copies):
             turn = r @ rotation_z(360.0 * k / copies)
-            targets.append(np.hstack([pairs[:, 0] @ turn.T + t, pairs[:, 1] @ turn.T + t]))
+            targets.append(np.hstack([first @ turn.T + t, second @ turn.T + t]))
         tree = sources._targets[key] = cKDTree(np.vstack(targets))
     return tree
 
@@ -294,10 +295,8 @@ def from_pieces(core: m3d.Manifold, outer: m3d.Manifold, turns: np.ndarray, cut_
     keep_out = np.repeat(run_ids, per_run) != cut_id
     f_kept, seam_out = f_out[keep_out], np.unique(f_out[~keep_out])
     del f_out
-    if sources.kept is not None:  # made here once, not on both threads
-        _targets(sources, copies, None)
-        if sources.plates is not None:
-            _targets(sources, copies, None, plates=True)
+    if sources.kept is not None:
+        _targets(sources, copies, None)  # made here once, not on both threads
 
     def core_piece() -> tuple:
         v, f, ids, src, sec = _arrays(core.to_mesh64(), sources, copies, None)

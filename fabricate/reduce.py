@@ -214,11 +214,16 @@ def reduce(seg: Segments, tolerance: float, exact: bool = False,
         cost += PAIR_COST * overlap_counts(merged, [~o[2] for o in options])
     share, facets, removed, exact_into = options[int(np.argmin(cost))]
     keep = ~removed
-    renumber = np.where(keep, np.cumsum(keep) - 1, -1)
+    renumber = _renumber(keep)
     return Reduced(merged.select(keep) if removed.any() else merged, facets[keep],
                    merged=len(seg) - n, buried=int(exact_into.sum()),
                    absorbed=int(removed.sum() - exact_into.sum()), facet_share=share,
                    span=span[keep], owner=renumber[owner])
+
+
+def _renumber(keep: np.ndarray) -> np.ndarray:
+    """(n,) int64 each kept item's index among the kept ones, -1 for the others."""
+    return np.where(keep, np.cumsum(keep) - 1, -1)
 
 
 def cut(seg: Segments, reduced: Reduced, region: np.ndarray) -> Reduced:
@@ -250,7 +255,7 @@ def cut(seg: Segments, reduced: Reduced, region: np.ndarray) -> Reduced:
     inside = np.zeros(len(at), dtype=bool)
     inside[1:] = (w[1:] == w[:-1]) & (hi[1:] <= reach[:-1] + _OFFSET_EPS)
     keep[at[order][inside]] = False
-    renumber = np.where(keep, np.cumsum(keep) - 1, -1)
+    renumber = _renumber(keep)
     return Reduced(pieces.select(keep), reduced.facets[whole[keep]],
                    merged=len(seg) - int(keep.sum()) - reduced.buried - reduced.absorbed,
                    buried=reduced.buried, absorbed=reduced.absorbed,
