@@ -1,69 +1,81 @@
 """One closed volume per colour, for multi-material printers (Prusa MMU, Bambu AMS).
 
-Each colour's region is computed with manifold3d booleans from the capsules of
-that colour, so the regions are disjoint and together exactly the solid: region
-k is (capsules of colour k, minus those of the colours before it) ∩ the solid;
-whatever the capsules do not cover (a plinth) joins the first colour.
+Each colour holds the solid's part within its territory: the parts of that colour,
+each grown by the colour's margin (the first colour's the widest), less the
+territories of the colours before it. The first colour holds the rest (a plinth).
+So the regions are disjoint and together exactly the solid.
+
+The margins are why the regions come out closed. Cut with the parts themselves (as
+before), a child and its parent of another colour met in two equal balls about their
+joint, and a region's surface ran along another's and along the solid's: the
+booleans left slivers that folded when rounded to the grid (7 of the 13 samples
+failed, with 2 to 32 non-manifold edges). A grown part's surface lies outside its
+part, and where two colours meet at a joint their balls are nested, not equal: by
+more than a facet's depth (the chord error), as two polygonal balls turned unlike
+each other are nested only then. So every surface that bounds a region inside the
+solid cuts the others.
 """
 
 from __future__ import annotations
-
-from collections.abc import Sequence
 
 import manifold3d as m3d
 import numpy as np
 
 from . import finish
+from .solids import Recipe
+
+# The step between colours' margins, in chord errors (the deepest a facet lies inside
+# its round capsule), tried in turn while a region does not come out closed (pipeline).
+# Measured with bambu-x1c (0.05 mm) on the 13 samples: at 1.2 every region of 12 came out
+# closed, the bush's first colour with a non-manifold edge (closed at 1.5 and 2.0); at
+# 0.4 two samples failed, at 0.04 four (steps below a facet's depth nest nothing).
+MARGIN_STEPS = (1.2, 2.0)
 
 
-# What the solid holds beyond the colours' regions is kept where it is thicker than this
-# on average (volume / area, mm): a plinth is millimetres, a film of rounding nanometres.
-REST_FILM = 1e-3
+def regions(recipe: Recipe, part_keys: np.ndarray, mode: str, copies: int,
+            solid: m3d.Manifold, ops: list[tuple], limit: int,
+            step: float) -> tuple[list[tuple[int, m3d.Manifold]], int]:
+    """Split ``solid`` into per-colour regions; at most ``limit`` of them.
 
-
-def regions(parts: Sequence[m3d.Manifold], part_keys: np.ndarray, mode: str, copies: int,
-            solid: m3d.Manifold, ops: list[tuple],
-            limit: int) -> tuple[list[tuple[int, m3d.Manifold]], int]:
-    """Split ``solid`` (the exact, unsimplified model) into per-colour regions; at most
-    ``limit`` of them.
-
-    ``parts`` are the section-0 capsules and plates (as unioned), ``part_keys`` their
-    colour keys; ``ops`` the finishing operations that made ``solid`` from their union
-    (finish.replay does the same to each colour, so shared surfaces coincide exactly).
+    ``recipe`` makes the section's parts (capsules and plates, as unioned),
+    ``part_keys`` their colour keys (mode ``section``: each copy its own colour);
+    ``ops`` the finishing operations that made ``solid`` from their union, whose
+    motions bring the territories where the solid went. The i-th of k colours grows
+    by ``step`` (k - i) mm.
     Returns [(key, region)] in key order and how many colours were merged into the
     last one to respect ``limit``.
     """
-    def everywhere(m: m3d.Manifold, turn: float | None = None) -> m3d.Manifold:
-        if turn is not None:
-            m = m.rotate((0.0, 0.0, turn))
-        elif copies > 1:
-            m = m3d.Manifold.batch_boolean(
-                [m.rotate((0.0, 0.0, 360.0 * k / copies)) for k in range(copies)], m3d.OpType.Add)
-        return finish.replay(m, ops)
+    motions = [(op, arg) for op, arg in ops if op in ("rotate", "translate")]
+    keys = list(range(copies)) if mode == "section" else \
+        [int(k) for k in np.unique(part_keys)]
+    merged = max(0, len(keys) - limit)
+    groups = [[k] for k in keys]
+    if merged:  # the colours past the limit go with the last one allowed
+        groups = groups[:limit - 1] + [keys[limit - 1:]]
+    if len(groups) == 1:
+        return [(keys[0], solid)], merged
 
-    covers: list[tuple[int, m3d.Manifold]] = []
-    if mode == "section":
-        whole = m3d.Manifold.batch_boolean(list(parts), m3d.OpType.Add)
-        covers = [(k, everywhere(whole, 360.0 * k / copies)) for k in range(copies)]
-    else:
-        for key in np.unique(part_keys):
-            members = [p for p, k in zip(parts, part_keys) if k == key]
-            covers.append((int(key), everywhere(m3d.Manifold.batch_boolean(members, m3d.OpType.Add))))
-    merged = 0
-    if len(covers) > limit:
-        merged = len(covers) - limit
-        tail = m3d.Manifold.batch_boolean([c for _, c in covers[limit - 1:]], m3d.OpType.Add)
-        covers = covers[:limit - 1] + [(covers[limit - 1][0], tail)]
+    def add(ms: list[m3d.Manifold]) -> m3d.Manifold:
+        return m3d.Manifold.batch_boolean(ms, m3d.OpType.Add)
+
+    def turned(m: m3d.Manifold, sections: list[int]) -> m3d.Manifold:
+        return add([m.rotate((0.0, 0.0, 360.0 * s / copies)) for s in sections])
+
+    def territory(i: int, group: list[int]) -> m3d.Manifold:
+        grow = step * (len(groups) - i)
+        if mode == "section":
+            t = turned(add(recipe.parts(grow)), group)
+        else:
+            which = np.flatnonzero(np.isin(part_keys, group))
+            t = turned(add(recipe.parts(grow, which)), list(range(copies)))
+        return finish.replay(t, motions)
+
+    first = territory(0, groups[0])
+    taken = first
     out: list[tuple[int, m3d.Manifold]] = []
-    taken = m3d.Manifold()
-    for key, cover in covers:
-        out.append((key, cover - taken))
-        taken = taken + cover
-    # the plinth, if any, less the films where the solid's own union and the colours'
-    # differ by rounding (thinner than REST_FILM: added to the first colour, the seed
-    # tree's thousands of them left it with 29,594 non-manifold edges)
-    rest = [p for p in (solid - taken).decompose()
-            if p.volume() > REST_FILM * p.surface_area()]
-    if rest:
-        out[0] = (out[0][0], m3d.Manifold.batch_boolean([out[0][1]] + rest, m3d.OpType.Add))
+    for i, group in enumerate(groups[1:], start=1):
+        mine = territory(i, group)
+        out.append((group[0], solid ^ (mine - taken)))
+        taken = taken + mine
+    out.insert(0, (groups[0][0], solid - (taken - first)))
     return [(k, r) for k, r in out if not r.is_empty()], merged

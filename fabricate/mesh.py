@@ -268,6 +268,13 @@ def from_manifold(solid: m3d.Manifold, sources: Sources | None = None, copies: i
     return weld(_snap(v), faces, source, section)
 
 
+def to_manifold(mesh: Mesh) -> m3d.Manifold:
+    """``mesh`` (closed and manifold) as a manifold, at its exact positions."""
+    # copies: manifold3d takes no read-only arrays, which a Mesh's may be
+    return m3d.Manifold(m3d.Mesh64(vert_properties=np.array(mesh.vertices, dtype=np.float64),
+                                   tri_verts=np.array(mesh.faces, dtype=np.uint64)))
+
+
 def from_pieces(core: m3d.Manifold, outer: m3d.Manifold, turns: np.ndarray, cut_id: int,
                 sources: Sources,
                 place: Callable[[np.ndarray, np.ndarray], np.ndarray]

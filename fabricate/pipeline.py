@@ -23,7 +23,7 @@ from . import (__version__, analysis, checks, colors, export, finish, heap, inst
                lsystem, materials, preview, reduce, report, solids, symmetry, turtle, union)
 from .errors import FabricateError, GeometryError, SpecError
 from .mesh import (GRID, Mesh, Sources, built_behind, collapse_near, collapse_short,
-                   flat_bed, from_manifold, from_pieces)
+                   flat_bed, from_manifold, from_pieces, to_manifold)
 from .profiles import Profile, Tolerances
 from .segments import Polygons, Segments, radial_copies, radial_polygons
 from .spec import MAX_ITERATIONS, Spec
@@ -230,20 +230,22 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         finish.check_fits(size, tol.build_volume, profile.name)
         with stage("color"):
             parts_3mf = None
-            merged = 0
+            merged, margin = 0, None
             if multi_material:
                 keys = colors.part_keys(reduced, poly, spec.color_by, info["plate_owner"])
-                found, merged = materials.regions(
-                    info["parts"], keys, spec.color_by, spec.copies, info["exact_solid"],
-                    info["ops"], profile.filaments)
-                # not collapsed: parts must meet exactly where they touch, and each
-                # would be collapsed on its own
-                parts_3mf = [(k, from_manifold(r, collapse=False)) for k, r in found]
-                for k, part in parts_3mf:
-                    pv = checks.measure(part)
-                    if not (pv.sound and pv.volume_mm3 > 0):
-                        raise GeometryError(f"the region of colour {k + 1} is not a closed "
-                                            "volume: " + "; ".join(pv.problems()))
+                # cut from the verified mesh, not the exact union: what rounding left
+                # there (mended in the mesh) would be left in the regions too
+                whole = to_manifold(mesh)
+                for step in materials.MARGIN_STEPS:
+                    found, merged = materials.regions(
+                        info["recipe"], keys, spec.color_by, spec.copies, whole, info["ops"],
+                        profile.filaments, step * tol.chord_error)
+                    parts_3mf, failed = _region_meshes(found, mesh, tol)
+                    if failed is None:
+                        margin = step * tol.chord_error if len(found) > 1 else None
+                        break
+                else:
+                    raise GeometryError(failed)
             made = products.of(mesh, info["plate_owner"], parts_3mf)
             tri_color, color_keys, palette = made.colours.result()
         with stage("analysis"):
@@ -286,6 +288,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
             "palette": ["#%02x%02x%02x" % c for c in palette],
             "multi_material_parts": len(parts_3mf) if parts_3mf is not None else 0,
             "colors_merged": merged,
+            "multi_material_margin_mm": margin,
             "bodies": verification.bodies,
             "genus": verification.genus,
             "watertight": verification.watertight,
@@ -735,7 +738,8 @@ def _solidify_verified(seg: Segments, facets: np.ndarray, poly: Polygons, copies
         if v.ok:
             # for materials.regions, which runs (multi-material) only unshared,
             # where these are every capsule
-            info["parts"] = parts + plate_parts
+            info["recipe"] = solids.Recipe(seg.select(built), roll[built], facets[built],
+                                           poly, thickness, GRID if copies > 1 else 0.0)
             info["shared"] = None if shared is None else {
                 "solids": len(shared.groups), "copies": shared.copies,
                 "capsules_built": len(shared.build)}
@@ -871,6 +875,22 @@ def _placed(one, copies: int, radius: float, cut: float | None, tol: Tolerances,
         "core_radius": radius}
     mesh, v, info["mended_faces"] = _mend(mesh, tol, ahead, skip)
     return (None, info, mesh, v) if v.ok else None
+
+
+def _region_meshes(found: list[tuple[int, Any]], whole: Mesh, tol: Tolerances
+                   ) -> tuple[list[tuple[int, Mesh]], str | None]:
+    """Each colour's region (materials.regions) as a mesh, mended as the whole is, or
+    why one is not a closed volume. One region is the whole, as verified."""
+    if len(found) == 1:
+        return [(found[0][0], whole)], None
+    out = []
+    for k, region in found:
+        part, v, _ = _mend(from_manifold(region), tol)
+        if not (v.sound and v.volume_mm3 > 0):
+            return out, (f"the region of colour {k + 1} is not a closed volume: "
+                         + "; ".join(v.problems()))
+        out.append((k, part))
+    return out, None
 
 
 def _mend(mesh: Mesh, tol: Tolerances,

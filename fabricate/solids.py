@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import math
+from dataclasses import dataclass, replace
 
 import manifold3d as m3d
 import numpy as np
@@ -195,7 +196,8 @@ def capsules(seg: Segments, chord_error: float, roll: np.ndarray,
 PLATE_GROWTH = 1e-3
 
 
-def plates(poly: Polygons, thickness: float) -> tuple[list[m3d.Manifold], list[int]]:
+def plates(poly: Polygons, thickness: float,
+           grow: float = 0.0) -> tuple[list[m3d.Manifold], list[int]]:
     """Each polygon as one plate ``thickness`` mm thick, centred on the polygon's plane.
 
     The polygon (convex or not) is projected onto its best-fit plane (Newell's
@@ -203,7 +205,8 @@ def plates(poly: Polygons, thickness: float) -> tuple[list[m3d.Manifold], list[i
     outline still gives a valid region), grown by PLATE_GROWTH (mitred, squared past
     twice that: mitres up to 20 times it made 3 % fewer triangles on the bush, but a
     sliver of a leaf at 22.5° a spike whose faces crossed), extruded, and moved into
-    place. Polygons with no area give nothing.
+    place. Polygons with no area give nothing. ``grow`` (mm): each plate grown by that
+    much more on every side (materials.regions).
 
     Returns the plates and, for each, the index of its polygon.
     """
@@ -221,8 +224,9 @@ def plates(poly: Polygons, thickness: float) -> tuple[list[m3d.Manifold], list[i
         section = m3d.CrossSection([flat], m3d.FillRule.EvenOdd)
         if section.area() <= 1e-12:
             continue
-        section = section.offset(PLATE_GROWTH, m3d.JoinType.Miter, 2.0)
-        plate = section.extrude(thickness).translate((0.0, 0.0, -thickness / 2.0))
+        section = section.offset(PLATE_GROWTH + grow, m3d.JoinType.Miter, 2.0)
+        plate = section.extrude(thickness + 2.0 * grow).translate(
+            (0.0, 0.0, -thickness / 2.0 - grow))
         # columns: images of the local x, y, z axes, then the translation
         frame = np.column_stack([u, v, w, c])
         # an original of its own, whose ID its triangles carry (moved, an extrusion
@@ -232,3 +236,41 @@ def plates(poly: Polygons, thickness: float) -> tuple[list[m3d.Manifold], list[i
             parts.append(plate)
             owner.append(i)
     return parts, owner
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """How one section's parts were made (:func:`capsules`, then :func:`plates`), to
+    make them again, grown.
+
+    seg : the n segments; roll (n,) float64 and facets (n, 2) int64 as they were
+    built; poly and thickness the plates'; tolerance the capsules' (see
+    :func:`capsules`).
+    """
+
+    seg: Segments
+    roll: np.ndarray
+    facets: np.ndarray
+    poly: Polygons
+    thickness: float
+    tolerance: float = 0.0
+
+    def parts(self, grow: float = 0.0,
+              which: np.ndarray | None = None) -> list[m3d.Manifold]:
+        """The parts (capsules, then plates) with ``which`` (k,) int64 indices among
+        them (every one by default), each grown by ``grow`` mm: a capsule's radius
+        (its balls scaled about their centres: same sides, rings and roll), a plate's
+        outline and thickness."""
+        n = len(self.seg)
+        if which is None:
+            mine, theirs = np.arange(n), None
+        else:  # plates numbered among those made, as plate_owner numbers them
+            which = np.asarray(which, dtype=np.int64)
+            mine, theirs = which[which < n], which[which >= n] - n
+        seg = self.seg.select(mine)
+        seg = replace(seg, radius=seg.radius + grow)
+        out = capsules(seg, 0.0, self.roll[mine], self.facets[mine], self.tolerance)
+        if theirs is None or len(theirs):
+            made = plates(self.poly, self.thickness, grow)[0]
+            out += made if theirs is None else [made[j] for j in theirs]
+        return out

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import zipfile
+from pathlib import Path
 
 import manifold3d as m3d
 import numpy as np
@@ -19,6 +20,7 @@ from conftest import paper_flower, slice_to_gcode, slicer_info
 from test_export import read_3mf_strict
 
 X1C = profiles.load("bambu-x1c")  # four filaments
+SAMPLES = Path(__file__).resolve().parent.parent / "samples"
 def flower(copies, mode):
     return 'name = "c"\n' + paper_flower(
         2, 40, 0.8, copies, extra=f'[print]\nbase = "none"\n[output]\ncolor_by = "{mode}"\n')
@@ -157,12 +159,14 @@ def multi_build(tmp_path_factory):
     return s, pipeline.build(s, X1C, out, multi_material=True), out
 
 
-def test_multi_material_parts_are_closed_disjoint_and_make_the_solid(multi_build, tmp_path):
-    s, b, out = multi_build
-    model, warnings = read_3mf_strict((out / "c.3mf").read_bytes(), tmp_path)
+def _check_parts(f, report, tmp_path) -> int:
+    """The multi-material 3MF ``f`` as lib3mf reads it: each part closed and oriented
+    and of one colour, no two overlapping, together the solid's volume. Returns how
+    many parts."""
+    model, warnings = read_3mf_strict(f.read_bytes(), tmp_path)
     assert warnings == []
     objs = mesh_objects(model)
-    assert len(objs) == 3 == b.report["multi_material_parts"]
+    assert len(objs) == report["multi_material_parts"]
     solids = []
     for obj in objs:
         assert obj.IsManifoldAndOriented()
@@ -171,14 +175,30 @@ def test_multi_material_parts_are_closed_disjoint_and_make_the_solid(multi_build
         m = m3d.Manifold(m3d.Mesh(vert_properties=v, tri_verts=f))
         assert m.status() == m3d.Error.NoError
         solids.append(m)
-    total = b.report["volume_mm3"]
+    total = report["volume_mm3"]
     for i in range(len(solids)):
         for j in range(i + 1, len(solids)):
             assert (solids[i] ^ solids[j]).volume() < 1e-6 * total
     assert sum(m.volume() for m in solids) == pytest.approx(total, rel=1e-3)
-    # one colour per part
+    # one colour per part, each its own
     colours = [set(triangle_colors(o, model)) for o in objs]
-    assert all(len(c) == 1 for c in colours) and len(set.union(*colours)) == 3
+    assert all(len(c) == 1 for c in colours) and len(set.union(*colours)) == len(objs)
+    return len(objs)
+
+
+def test_multi_material_parts_are_closed_disjoint_and_make_the_solid(multi_build, tmp_path):
+    s, b, out = multi_build
+    assert _check_parts(out / "c.3mf", b.report, tmp_path) == 3
+
+
+# samples whose regions came out with non-manifold edges when each colour was cut with
+# the other colours' own capsules (2.6: 7 edges, the seed tree 7, 2.8 4)
+@pytest.mark.parametrize("name", ["abop-2.6-monopodial", "seed-tree", "abop-2.8-ternary"])
+def test_multi_material_samples_give_one_closed_part_per_filament(name, tmp_path):
+    s = spec.load(SAMPLES / f"{name}.toml")
+    b = pipeline.build(s, X1C, tmp_path, multi_material=True)
+    assert _check_parts(tmp_path / f"{name}.3mf", b.report, tmp_path) == X1C.filaments
+    assert b.report["multi_material_margin_mm"] > 0
 
 
 def test_filament_count_caps_the_parts(tmp_path):
