@@ -144,7 +144,7 @@ def apply_base(solid: m3d.Manifold, base: str, cut: float, plinth_height: float,
             (float(cx), float(cy), 0.0))
         ops += [("translate", (0.0, 0.0, plinth_height - overlap - float(box[2]))),
                 ("add", disc)]
-    solid = replay(solid, ops, parts_only=False)
+    solid = replay(solid, ops)
     box = np.asarray(solid.bounding_box(), dtype=np.float64)
     ops.append(("translate", (0.0, 0.0, -float(box[2]))))
     return solid.translate(ops[-1][1]), ops
@@ -163,10 +163,8 @@ def motion(ops: list[tuple]) -> tuple[np.ndarray, np.ndarray]:
     return r, t
 
 
-def replay(solid: m3d.Manifold, ops: list[tuple], parts_only: bool = True) -> m3d.Manifold:
-    """Apply recorded finishing operations to ``solid`` in the same order, with the same
-    floating-point steps, so its surfaces coincide exactly with the finished model's.
-    ``parts_only`` skips adding the plinth (a part of no colour)."""
+def replay(solid: m3d.Manifold, ops: list[tuple]) -> m3d.Manifold:
+    """Apply recorded finishing operations to ``solid`` in the same order."""
     for op, arg in ops:
         if op == "rotate":
             solid = solid.rotate(arg)
@@ -174,6 +172,6 @@ def replay(solid: m3d.Manifold, ops: list[tuple], parts_only: bool = True) -> m3
             solid = solid.translate(arg)
         elif op == "trim":
             solid = solid.trim_by_plane((0.0, 0.0, 1.0), arg)
-        elif op == "add" and not parts_only:
+        elif op == "add":
             solid = m3d.Manifold.batch_boolean([solid, arg], m3d.OpType.Add)
     return solid

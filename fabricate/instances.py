@@ -146,9 +146,9 @@ def placements(axiom: str, grammar: Grammar, iterations: int,
             # (the bush's F -> S/////F), which leaves the roll about it to the fit
             v0 = polygons.offsets[tree.p0[nodes]]
             corners = int(polygons.offsets[tree.p1[nodes[0]]] - v0[0])
-            pick = np.unique(np.linspace(0, corners - 1, min(corners, FIT_SEGMENTS))
-                             .astype(np.int64))
             if corners:
+                pick = np.unique(np.linspace(0, corners - 1, min(corners, FIT_SEGMENTS))
+                                 .astype(np.int64))
                 # clipped: a placement with fewer corners then fits badly (not a copy)
                 at = np.minimum(v0[:, None] + pick[None, :], len(polygons.vertices) - 1)
                 points = np.concatenate([points, polygons.vertices[at]], axis=1)

@@ -32,28 +32,31 @@ from .solids import Recipe
 MARGIN_STEPS = (1.2, 2.0)
 
 
-def regions(recipe: Recipe, part_keys: np.ndarray, mode: str, copies: int,
-            solid: m3d.Manifold, ops: list[tuple], limit: int,
-            step: float) -> tuple[list[tuple[int, m3d.Manifold]], int]:
-    """Split ``solid`` into per-colour regions; at most ``limit`` of them.
-
-    ``recipe`` makes the section's parts (capsules and plates, as unioned),
-    ``part_keys`` their colour keys (mode ``section``: each copy its own colour);
-    ``ops`` the finishing operations that made ``solid`` from their union, whose
-    motions bring the territories where the solid went. The i-th of k colours grows
-    by ``step`` (k - i) mm.
-    Returns [(key, region)] in key order and how many colours were merged into the
-    last one to respect ``limit``.
-    """
-    motions = [(op, arg) for op, arg in ops if op in ("rotate", "translate")]
+def groups(part_keys: np.ndarray, mode: str, copies: int,
+           limit: int) -> tuple[list[list[int]], int]:
+    """The colours' keys in key order, at most ``limit`` groups of them (those past
+    the limit go with the last one allowed), and how many were so merged.
+    ``part_keys``: the parts' colour keys (mode ``section``: each copy its own)."""
     keys = list(range(copies)) if mode == "section" else \
         [int(k) for k in np.unique(part_keys)]
     merged = max(0, len(keys) - limit)
-    groups = [[k] for k in keys]
-    if merged:  # the colours past the limit go with the last one allowed
-        groups = groups[:limit - 1] + [keys[limit - 1:]]
-    if len(groups) == 1:
-        return [(keys[0], solid)], merged
+    if not merged:
+        return [[k] for k in keys], 0
+    return [[k] for k in keys[:limit - 1]] + [keys[limit - 1:]], merged
+
+
+def regions(recipe: Recipe, part_keys: np.ndarray, mode: str, colours: list[list[int]],
+            copies: int, solid: m3d.Manifold, ops: list[tuple],
+            step: float) -> list[tuple[int, m3d.Manifold]]:
+    """Split ``solid`` into a region for each of two or more ``colours`` (:func:`groups`).
+
+    ``recipe`` makes the section's parts (capsules and plates, as unioned),
+    ``part_keys`` their colour keys; ``ops`` the finishing operations that made
+    ``solid`` from their union, whose motion (finish.motion) brings the territories
+    where the solid went. The i-th of k colours grows by ``step`` (k - i) mm.
+    Returns [(key, region)] in key order, each named after its group's first key.
+    """
+    moved = np.column_stack(finish.motion(ops))  # (3, 4): R, then t
 
     def add(ms: list[m3d.Manifold]) -> m3d.Manifold:
         return m3d.Manifold.batch_boolean(ms, m3d.OpType.Add)
@@ -62,20 +65,20 @@ def regions(recipe: Recipe, part_keys: np.ndarray, mode: str, copies: int,
         return add([m.rotate((0.0, 0.0, 360.0 * s / copies)) for s in sections])
 
     def territory(i: int, group: list[int]) -> m3d.Manifold:
-        grow = step * (len(groups) - i)
+        grow = step * (len(colours) - i)
         if mode == "section":
-            t = turned(add(recipe.parts(grow)), group)
+            made = turned(add(recipe.parts(grow)), group)
         else:
             which = np.flatnonzero(np.isin(part_keys, group))
-            t = turned(add(recipe.parts(grow, which)), list(range(copies)))
-        return finish.replay(t, motions)
+            made = turned(add(recipe.parts(grow, which)), list(range(copies)))
+        return made.transform(moved)
 
-    first = territory(0, groups[0])
+    first = territory(0, colours[0])
     taken = first
     out: list[tuple[int, m3d.Manifold]] = []
-    for i, group in enumerate(groups[1:], start=1):
+    for i, group in enumerate(colours[1:], start=1):
         mine = territory(i, group)
         out.append((group[0], solid ^ (mine - taken)))
         taken = taken + mine
-    out.insert(0, (groups[0][0], solid - (taken - first)))
-    return [(k, r) for k, r in out if not r.is_empty()], merged
+    out.insert(0, (colours[0][0], solid - (taken - first)))
+    return [(k, r) for k, r in out if not r.is_empty()]

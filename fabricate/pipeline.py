@@ -233,19 +233,10 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
             merged, margin = 0, None
             if multi_material:
                 keys = colors.part_keys(reduced, poly, spec.color_by, info["plate_owner"])
-                # cut from the verified mesh, not the exact union: what rounding left
-                # there (mended in the mesh) would be left in the regions too
-                whole = to_manifold(mesh)
-                for step in materials.MARGIN_STEPS:
-                    found, merged = materials.regions(
-                        info["recipe"], keys, spec.color_by, spec.copies, whole, info["ops"],
-                        profile.filaments, step * tol.chord_error)
-                    parts_3mf, failed = _region_meshes(found, mesh, tol)
-                    if failed is None:
-                        margin = step * tol.chord_error if len(found) > 1 else None
-                        break
-                else:
-                    raise GeometryError(failed)
+                colours, merged = materials.groups(keys, spec.color_by, spec.copies,
+                                                   profile.filaments)
+                parts_3mf, margin = _colour_parts(info["recipe"], keys, spec.color_by, colours,
+                                                  spec.copies, mesh, info["ops"], tol)
             made = products.of(mesh, info["plate_owner"], parts_3mf)
             tri_color, color_keys, palette = made.colours.result()
         with stage("analysis"):
@@ -702,17 +693,18 @@ def _solidify_verified(seg: Segments, facets: np.ndarray, poly: Polygons, copies
     # are not capsules, multi-material parts and orientation need the whole)
     rho = union.core_radius(seg, copies) if not (len(poly) or keep_solid or plan.orient) \
         else 0.0
+    # with symmetry each union collapses the slivers it makes (solids.capsules), not
+    # the section once unioned: the flower (n = 3..7, radius 0.3-0.8 mm, 0.05-0.2 mm)
+    # and the seed samples kept their volumes to the report's digits and came out
+    # clean at once (n = 5 at 0.1 mm had 4 folds to mend), the section's collapse gone
+    # (n = 7 -0.48 s, n = 5 -0.09 s). Not without: ABOP 1.24c, cut flat in its parts,
+    # came out with 30 defects to mend instead of none.
+    grid = GRID if copies > 1 else 0.0
     last: checks.Verification | None = None
     for attempt in range(1, MAX_ATTEMPTS + 1):
         built = np.arange(len(seg)) if shared is None else shared.build
-        # with symmetry each union collapses the slivers it makes (solids.capsules),
-        # not the section once unioned: the flower (n = 3..7, radius 0.3-0.8 mm, 0.05-0.2 mm)
-        # and the seed samples kept their volumes to the report's digits and came
-        # out clean at once (n = 5 at 0.1 mm had 4 folds to mend), the section's
-        # collapse gone (n = 7 -0.48 s, n = 5 -0.09 s). Not without: ABOP 1.24c, cut
-        # flat in its parts, came out with 30 defects to mend instead of none.
         parts = solids.capsules(seg.select(built), tol.chord_error, roll[built], facets[built],
-                                GRID if copies > 1 else 0.0)
+                                grid)
         id_to_source = {p.original_id(): int(i) for i, p in zip(built, parts)}
         for k, p in enumerate(plate_parts):
             id_to_source[p.original_id()] = len(seg) + k
@@ -739,7 +731,7 @@ def _solidify_verified(seg: Segments, facets: np.ndarray, poly: Polygons, copies
             # for materials.regions, which runs (multi-material) only unshared,
             # where these are every capsule
             info["recipe"] = solids.Recipe(seg.select(built), roll[built], facets[built],
-                                           poly, thickness, GRID if copies > 1 else 0.0)
+                                           poly, thickness, plate_owner, grid)
             info["shared"] = None if shared is None else {
                 "solids": len(shared.groups), "copies": shared.copies,
                 "capsules_built": len(shared.build)}
@@ -877,20 +869,31 @@ def _placed(one, copies: int, radius: float, cut: float | None, tol: Tolerances,
     return (None, info, mesh, v) if v.ok else None
 
 
-def _region_meshes(found: list[tuple[int, Any]], whole: Mesh, tol: Tolerances
-                   ) -> tuple[list[tuple[int, Mesh]], str | None]:
-    """Each colour's region (materials.regions) as a mesh, mended as the whole is, or
-    why one is not a closed volume. One region is the whole, as verified."""
-    if len(found) == 1:
-        return [(found[0][0], whole)], None
-    out = []
-    for k, region in found:
-        part, v, _ = _mend(from_manifold(region), tol)
-        if not (v.sound and v.volume_mm3 > 0):
-            return out, (f"the region of colour {k + 1} is not a closed volume: "
-                         + "; ".join(v.problems()))
-        out.append((k, part))
-    return out, None
+def _colour_parts(recipe: solids.Recipe, keys: np.ndarray, mode: str,
+                  colours: list[list[int]], copies: int, mesh: Mesh, ops: list[tuple],
+                  tol: Tolerances) -> tuple[list[tuple[int, Mesh]], float | None]:
+    """Each colour's region (materials.regions) as a mesh, mended as the whole is, and
+    the margin step (mm) they took, trying materials.MARGIN_STEPS in turn; one colour
+    is the verified whole ``mesh`` itself."""
+    if len(colours) == 1:
+        return [(colours[0][0], mesh)], None
+    # cut from the verified mesh, not the exact union: what rounding left there
+    # (mended in the mesh) would be left in the regions too
+    whole = to_manifold(mesh)
+    for share in materials.MARGIN_STEPS:
+        step = share * tol.chord_error
+        out = []
+        for k, region in materials.regions(recipe, keys, mode, colours, copies, whole, ops,
+                                           step):
+            part, v, _ = _mend(from_manifold(region), tol)
+            if not (v.sound and v.volume_mm3 > 0):
+                failed = (f"the region of colour {k + 1} is not a closed volume: "
+                          + "; ".join(v.problems()))
+                break
+            out.append((k, part))
+        else:
+            return out, step
+    raise GeometryError(failed)
 
 
 def _mend(mesh: Mesh, tol: Tolerances,

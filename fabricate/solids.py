@@ -196,8 +196,8 @@ def capsules(seg: Segments, chord_error: float, roll: np.ndarray,
 PLATE_GROWTH = 1e-3
 
 
-def plates(poly: Polygons, thickness: float,
-           grow: float = 0.0) -> tuple[list[m3d.Manifold], list[int]]:
+def plates(poly: Polygons, thickness: float, grow: float = 0.0,
+           which: np.ndarray | None = None) -> tuple[list[m3d.Manifold], list[int]]:
     """Each polygon as one plate ``thickness`` mm thick, centred on the polygon's plane.
 
     The polygon (convex or not) is projected onto its best-fit plane (Newell's
@@ -206,13 +206,15 @@ def plates(poly: Polygons, thickness: float,
     twice that: mitres up to 20 times it made 3 % fewer triangles on the bush, but a
     sliver of a leaf at 22.5° a spike whose faces crossed), extruded, and moved into
     place. Polygons with no area give nothing. ``grow`` (mm): each plate grown by that
-    much more on every side (materials.regions).
+    much more on every side (materials.regions); ``which`` (k,) int64: only these
+    polygons.
 
     Returns the plates and, for each, the index of its polygon.
     """
     parts: list[m3d.Manifold] = []
     owner: list[int] = []
-    for i, pts in enumerate(poly):
+    for i in range(len(poly)) if which is None else which.tolist():
+        pts = poly.vertices[poly.offsets[i]:poly.offsets[i + 1]]
         c = pts.mean(axis=0)
         normal = np.cross(pts - c, np.roll(pts, -1, axis=0) - c).sum(axis=0)  # Newell
         norm = float(np.linalg.norm(normal))
@@ -244,8 +246,8 @@ class Recipe:
     make them again, grown.
 
     seg : the n segments; roll (n,) float64 and facets (n, 2) int64 as they were
-    built; poly and thickness the plates'; tolerance the capsules' (see
-    :func:`capsules`).
+    built; poly, thickness and owner ((q,) int64, the polygon of each plate made)
+    the plates'; tolerance the capsules' (see :func:`capsules`).
     """
 
     seg: Segments
@@ -253,6 +255,7 @@ class Recipe:
     facets: np.ndarray
     poly: Polygons
     thickness: float
+    owner: np.ndarray
     tolerance: float = 0.0
 
     def parts(self, grow: float = 0.0,
@@ -271,6 +274,6 @@ class Recipe:
         seg = replace(seg, radius=seg.radius + grow)
         out = capsules(seg, 0.0, self.roll[mine], self.facets[mine], self.tolerance)
         if theirs is None or len(theirs):
-            made = plates(self.poly, self.thickness, grow)[0]
-            out += made if theirs is None else [made[j] for j in theirs]
+            polygons = self.owner if theirs is None else self.owner[theirs]
+            out += plates(self.poly, self.thickness, grow, polygons)[0]
         return out

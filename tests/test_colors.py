@@ -205,6 +205,7 @@ def test_filament_count_caps_the_parts(tmp_path):
     s = spec.loads(flower(3, "depth"))
     b = pipeline.build(s, profiles.load("prusa-mk4"), tmp_path, multi_material=True)
     assert b.report["multi_material_parts"] == 1 and b.report["colors_merged"] == 2
+    assert b.report["multi_material_margin_mm"] is None  # the whole, not cut
 
 
 @pytest.mark.parametrize("which", ["single", "multi"])
