@@ -220,9 +220,9 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
                          (profile.max_overhang, profile.nozzle_diameter))
     try:
         with stage("union"):
-            _, mesh, verification, attempts, info = _solidify_verified(
+            mesh, verification, attempts, info = _solidify_verified(
                 reduced, plan_r.facets, poly, spec.copies, tol,
-                plate_thickness(tol), plan, keep_solid=multi_material,
+                plate_thickness(tol), plan, whole=multi_material,
                 shared=shared,
                 ahead=None if multi_material else products.start)
         low, high = mesh.bounds()
@@ -649,13 +649,11 @@ def _finish(exact, plan: _Plan, build_volume,
             "dropped_volume": dropped_volume}
     ops.append(("translate", finish.placement(solid, build_volume)))
     info["ops"] = ops  # to bring the parts where the model went (materials.regions)
-    solid = solid.translate(ops[-1][1])
-    info["exact_solid"] = solid
-    return solid, info
+    return solid.translate(ops[-1][1]), info
 
 
 def _solidify_verified(seg: Segments, facets: np.ndarray, poly: Polygons, copies: int,
-                       tol: Tolerances, thickness: float, plan: _Plan, keep_solid: bool = True,
+                       tol: Tolerances, thickness: float, plan: _Plan, whole: bool = False,
                        shared: instances.Shared | None = None,
                        ahead: Callable[[Mesh | None, np.ndarray], None] | None = None):
     """Union, finish (islands, orientation, base), place and verify; mend what
@@ -670,8 +668,9 @@ def _solidify_verified(seg: Segments, facets: np.ndarray, poly: Polygons, copies
     ``ahead`` is called with each placed whole while it is checked (None once it
     is known not to be the one built; see :func:`_mend`), and the plates' polygons
     (see :class:`_Products`).
-    Returns (manifold or None without ``keep_solid``, mesh, verification, attempts,
-    info).
+    ``whole``: the copies are unioned whole, never placed against their core
+    (multi-material builds, unmeasured that way since their regions are cut from the
+    mesh). Returns (mesh, verification, attempts, info).
     """
     rng = np.random.default_rng(ROLL_SEED)
     roll = rng.uniform(0.0, 2.0 * np.pi, len(seg))
@@ -690,9 +689,8 @@ def _solidify_verified(seg: Segments, facets: np.ndarray, poly: Polygons, copies
     on_whole = None if ahead is None or copies == 1 else (
         lambda mesh: ahead(mesh, plate_owner))
     # where the copies meet, for builds whose finish needs no whole solid (plates
-    # are not capsules, multi-material parts and orientation need the whole)
-    rho = union.core_radius(seg, copies) if not (len(poly) or keep_solid or plan.orient) \
-        else 0.0
+    # are not capsules, orientation needs the whole)
+    rho = union.core_radius(seg, copies) if not (len(poly) or whole or plan.orient) else 0.0
     # with symmetry each union collapses the slivers it makes (solids.capsules), not
     # the section once unioned: the flower (n = 3..7, radius 0.3-0.8 mm, 0.05-0.2 mm)
     # and the seed samples kept their volumes to the report's digits and came out
@@ -725,8 +723,7 @@ def _solidify_verified(seg: Segments, facets: np.ndarray, poly: Polygons, copies
         section = _Once(exact, lambda: _section(parts, plate_parts, shared, copies, plan,
                                                 plate_keys)[0])
         del exact
-        solid, info, mesh, v = _whole(section, copies, plan, tol, sources, cut, keep_solid,
-                                      rho, on_whole)
+        info, mesh, v = _whole(section, copies, plan, tol, sources, cut, rho, on_whole)
         if v.ok:
             # for materials.regions, which runs (multi-material) only unshared,
             # where these are every capsule
@@ -736,7 +733,7 @@ def _solidify_verified(seg: Segments, facets: np.ndarray, poly: Polygons, copies
                 "solids": len(shared.groups), "copies": shared.copies,
                 "capsules_built": len(shared.build)}
             info["plate_owner"] = plate_owner
-            return solid, mesh, v, attempt, info
+            return mesh, v, attempt, info
         last = v
         # Near-coplanar facets of overlapping capsules leave float-precision folds
         # and pinched edges: turn the capsules involved to other angles and union again.
@@ -801,13 +798,12 @@ def _section(parts: list, plate_parts: list, shared: instances.Shared | None, co
 
 
 def _whole(section: Callable[[], Any], copies: int, plan: _Plan, tol: Tolerances,
-           sources: Sources, cut: float | None = None, keep_solid: bool = True,
+           sources: Sources, cut: float | None = None,
            core_radius: float = 0.0, ahead: Callable[[Mesh | None], None] | None = None):
     """Rotate the ``section()`` into place, finish, and verify the mesh as written,
     mending what rounding left in place. ``cut``: the height the section was cut
-    flat at (:func:`_section_trim`), or None. Returns (manifold, info, mesh, verification);
-    without ``keep_solid`` the manifold (and ``info["exact_solid"]``) is None, freed
-    before the checks (manifold3d holds about 450 bytes per triangle).
+    flat at (:func:`_section_trim`), or None. Returns (info, mesh, verification); the
+    manifold is freed before the checks (manifold3d holds about 450 bytes per triangle).
     With ``core_radius`` (union.core_radius; 0 where the finish needs the whole solid)
     only the copies' core is unioned and the rest placed (:func:`_placed`), where the
     base is known without the whole.
@@ -825,10 +821,9 @@ def _whole(section: Callable[[], Any], copies: int, plan: _Plan, tol: Tolerances
     if copies == 1 and cut is not None:  # the base was cut in parts (union.shared)
         mesh = flat_bed(mesh)
     mesh = collapse_short(mesh)
-    if not keep_solid:
-        solid = info["exact_solid"] = None
+    del solid
     mesh, v, info["mended_faces"] = _mend(mesh, tol, ahead)
-    return solid, info, mesh, v
+    return info, mesh, v
 
 
 def _placed(one, copies: int, radius: float, cut: float | None, tol: Tolerances,
@@ -863,10 +858,10 @@ def _placed(one, copies: int, radius: float, cut: float | None, tol: Tolerances,
 
     info: dict[str, Any] = {
         "base": "flat" if cut is not None else "none", "orientation": (0, 0), "dropped": 0,
-        "dropped_volume": 0.0, "ops": moves, "exact_solid": None,
+        "dropped_volume": 0.0, "ops": moves,
         "core_radius": radius}
     mesh, v, info["mended_faces"] = _mend(mesh, tol, ahead, skip)
-    return (None, info, mesh, v) if v.ok else None
+    return (info, mesh, v) if v.ok else None
 
 
 def _colour_parts(recipe: solids.Recipe, keys: np.ndarray, mode: str,

@@ -376,12 +376,12 @@ def test_failed_shared_attempts_re_roll_then_union_every_capsule(tmp_path, monke
     real, calls = pipeline._whole, []
 
     def failing(*args, **kwargs):
-        solid, info, mesh, v = real(*args, **kwargs)
+        info, mesh, v = real(*args, **kwargs)
         calls.append(v.self_intersecting_faces)
         if len(calls) <= failures:  # as if a capsule's face had crossed another
             face = int(np.flatnonzero(mesh.source >= 0)[0])
             v = replace(v, self_intersecting_faces=1, bad_faces=(face,))
-        return solid, info, mesh, v
+        return info, mesh, v
 
     monkeypatch.setattr(pipeline, "_whole", failing)
     built = _build(tmp_path, paper_flower(3, 60, 0.4, copies=6), "fallback")
