@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import meshlab
+from . import crossings, meshlab
 from .errors import GeometryError
 from .mesh import Mesh, compact, cross, row_max, row_min
 
@@ -324,7 +324,8 @@ def _crossing(mesh: Mesh, near: np.ndarray | None, pool: ThreadPoolExecutor | No
         found.append(faces)
         if len(faces) and crossed is not None:
             crossed()
-    out = np.unique(np.concatenate(found))
+    # what pymeshlab reports, kept where an exact test agrees (crossings.py)
+    out = crossings.confirmed(mesh.vertices, mesh.faces, np.unique(np.concatenate(found)))
     if len(out) and len(skipped):
         # the skipped faces that cross: those whose images do (testing every face
         # instead, the flower n = 5 at 0.1 mm, which has 4 folds to mend, was
