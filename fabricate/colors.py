@@ -33,18 +33,27 @@ def parse_palette(values: object, key: str = "output.palette") -> tuple[tuple[in
 
 def part_keys(seg: Segments, poly: Polygons, mode: str, plate_owner: np.ndarray) -> np.ndarray:
     """Colour key of every solid part: the capsules, then the plates (of polygons
-    ``plate_owner``), before the sections.
+    ``plate_owner``, the first of each plate's), before the sections.
 
     ``depth`` uses the bracket depth, or the ``'`` colour index when the figure sets one;
     ``section`` and ``none`` give 0 here (the section is read per triangle).
     """
-    n = len(seg) + len(plate_owner)
+    seg_keys, poly_keys = _keys(seg, poly, mode)
+    return np.concatenate([seg_keys, poly_keys[plate_owner]]).astype(np.int64)
+
+
+def polygon_keys(seg: Segments, poly: Polygons, mode: str) -> np.ndarray:
+    """(p,) int64 colour key of every polygon, as :func:`part_keys` gives its plate's."""
+    return _keys(seg, poly, mode)[1]
+
+
+def _keys(seg: Segments, poly: Polygons, mode: str) -> tuple[np.ndarray, np.ndarray]:
     if mode != "depth":
-        return np.zeros(n, dtype=np.int64)
+        return np.zeros(len(seg), dtype=np.int64), np.zeros(len(poly), dtype=np.int64)
     uses_index = bool(np.any(seg.color != 0) or np.any(poly.color != 0))
-    a = seg.color if uses_index else seg.depth
-    b = poly.color if uses_index else poly.depth
-    return np.concatenate([a, b[plate_owner]]).astype(np.int64)
+    if uses_index:
+        return seg.color.astype(np.int64), poly.color.astype(np.int64)
+    return seg.depth.astype(np.int64), poly.depth.astype(np.int64)
 
 
 def triangle_keys(mesh: Mesh, keys: np.ndarray, mode: str) -> np.ndarray:

@@ -42,6 +42,9 @@ LONE_CAPSULES = 4
 MAX_ATTEMPTS = 6
 # ... of which the first ones may union shared sub-structures once each (instances.py).
 SHARED_ATTEMPTS = 2
+# Plates are grown again at most this many times (by solids.PLATE_GROWTH each) where
+# they meet in defects that stay.
+PLATE_REGROWTHS = 2
 ROLL_SEED = 20261215
 # Defects left by rounding are mended by merging vertices closer than these shares
 # of the tolerance (mesh.collapse_near): radius 0 removes only fins (thin pockets
@@ -187,12 +190,18 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
             base = replace(base, radius=np.maximum(base.radius, tol.min_radius))
         # colour regions are rebuilt from every capsule's solid (materials.regions)
         sharing = isinstance(spec.lsystem.axiom, str) and not multi_material
+        # the plates: coplanar leaves of one colour print as one (solids.plate_groups),
+        # which the shared plan's one plate per polygon cannot place
+        leaf_keys = colors.polygon_keys(base, poly, spec.color_by)
+        leaf_groups, layers = solids.plate_groups(poly, leaf_keys)
+        one_each = all(len(m) == 1 for m in leaf_groups) and not layers.any()
         # the placements of shared sub-structures are read off the drawn segments on a
         # thread of their own while those are reduced (numpy and scipy let go of the
         # GIL; flower n = 7: 0.13 s of fits that ran after the reduction's 0.43 s)
         with ThreadPoolExecutor(1) as pool:
             placed = pool.submit(instances.placements, spec.lsystem.axiom,
-                                 spec.lsystem.grammar, iterations, base, poly) \
+                                 spec.lsystem.grammar, iterations, base,
+                                 poly if one_each else None) \
                 if sharing else None
             plan_r = reduce.reduce(base, tol.chord_error)
             shared = None
@@ -223,7 +232,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
             mesh, verification, attempts, info = _solidify_verified(
                 reduced, plan_r.facets, poly, spec.copies, tol,
                 plate_thickness(tol), plan, whole=multi_material,
-                shared=shared,
+                shared=shared, leaves=(leaf_groups, layers),
                 ahead=None if multi_material else products.start)
         low, high = mesh.bounds()
         size = high - low
@@ -655,7 +664,8 @@ def _finish(exact, plan: _Plan, build_volume,
 def _solidify_verified(seg: Segments, facets: np.ndarray, poly: Polygons, copies: int,
                        tol: Tolerances, thickness: float, plan: _Plan, whole: bool = False,
                        shared: instances.Shared | None = None,
-                       ahead: Callable[[Mesh | None, np.ndarray], None] | None = None):
+                       ahead: Callable[[Mesh | None, np.ndarray], None] | None = None,
+                       leaves: tuple[list[np.ndarray], np.ndarray] | None = None):
     """Union, finish (islands, orientation, base), place and verify; mend what
     rounding left (:func:`_mend`), re-roll the capsules of defects that stay.
 
@@ -667,14 +677,16 @@ def _solidify_verified(seg: Segments, facets: np.ndarray, poly: Polygons, copies
     capsule, as a re-roll cannot part two copies' coplanar facets.
     ``ahead`` is called with each placed whole while it is checked (None once it
     is known not to be the one built; see :func:`_mend`), and the plates' polygons
-    (see :class:`_Products`).
+    (see :class:`_Products`). ``leaves``: which polygons print as one plate
+    (solids.plate_groups; by default as one colour).
     ``whole``: the copies are unioned whole, never placed against their core
     (multi-material builds, unmeasured that way since their regions are cut from the
     mesh). Returns (mesh, verification, attempts, info).
     """
     rng = np.random.default_rng(ROLL_SEED)
     roll = rng.uniform(0.0, 2.0 * np.pi, len(seg))
-    plate_parts, plate_owner = solids.plates(poly, thickness)
+    plate_grow = 0.0  # beyond solids.PLATE_GROWTH: grown again where plates meet defects
+    plate_parts, plate_owner = solids.plates(poly, thickness, groups=leaves)
     plate_owner = np.asarray(plate_owner, dtype=np.int64)
     plate_keys = len(seg) + plate_owner  # the plan's items' names (instances.Item)
     # Products are made ahead only of symmetric wholes: theirs come out clean (the
@@ -728,7 +740,8 @@ def _solidify_verified(seg: Segments, facets: np.ndarray, poly: Polygons, copies
             # for materials.regions, which runs (multi-material) only unshared,
             # where these are every capsule
             info["recipe"] = solids.Recipe(seg.select(built), roll[built], facets[built],
-                                           poly, thickness, plate_owner, grid)
+                                           poly, thickness, plate_owner, grid, leaves,
+                                           plate_grow)
             info["shared"] = None if shared is None else {
                 "solids": len(shared.groups), "copies": shared.copies,
                 "capsules_built": len(shared.build)}
@@ -738,13 +751,21 @@ def _solidify_verified(seg: Segments, facets: np.ndarray, poly: Polygons, copies
         # Near-coplanar facets of overlapping capsules leave float-precision folds
         # and pinched edges: turn the capsules involved to other angles and union again.
         involved = np.unique(mesh.source[list(v.bad_faces)])
+        # and where plates meet in them, where leaves meet each other or a strand
+        # just so: grow every plate by PLATE_GROWTH more (of 120 random leafy plants,
+        # 114 built at once and 119 so, the last one in two pieces)
+        regrow = bool((involved >= len(seg)).any()) and plate_grow < (
+            PLATE_REGROWTHS * solids.PLATE_GROWTH) and not v.boundary_edges
         involved = involved[(involved >= 0) & (involved < len(seg))]
-        stuck = v.boundary_edges or not len(involved)  # a re-roll would not help
+        stuck = v.boundary_edges or not (len(involved) or regrow)  # nothing would help
         if shared is not None and (stuck or attempt >= SHARED_ATTEMPTS):
             shared = None
             continue
         if stuck:
             break
+        if regrow:
+            plate_grow += solids.PLATE_GROWTH
+            plate_parts = solids.plates(poly, thickness, plate_grow, groups=leaves)[0]
         if shared is not None:  # a copy turns with the capsule it was built from
             involved = np.unique(built_behind(section(), sources)[involved])
         roll = roll.copy()

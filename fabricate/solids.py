@@ -192,51 +192,152 @@ def capsules(seg: Segments, chord_error: float, roll: np.ndarray,
 # Plates grow by this much (mm) about their outlines: leaves that share an edge or a
 # corner (a planar plant on a lattice of its angles: ABOP-style leaves at 45° or 60°)
 # then overlap instead of touching, where the union kept both side walls back to back
-# (12 crossing faces once rounded) or met along one edge (non-manifold).
+# (12 crossing faces once rounded) or met along one edge (non-manifold). Not more: at
+# 10 µm the bush's shared union kept 4 crossing faces that did not mend (4.6 -> 14 s).
 PLATE_GROWTH = 1e-3
+# Coplanar plates of different colours that overlap differ in thickness by this much
+# (mm) a side, a step per colour (plate_groups' layers): exactly coplanar faces of
+# plates turned off the axes come out of the union as crossing faces.
+PLATE_STEP = 2e-3
+# Polygons whose planes agree to this (unit normals, and offsets in mm) are coplanar.
+COPLANAR = 1e-9
+
+
+def _frames(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_perpendiculars` of each row of ``w`` (n, 3): (n, 3) u and v."""
+    ref = np.where((np.abs(w[:, 0]) < 0.9)[:, None], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+    u = np.cross(w, ref)
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    return u, np.cross(w, u)
+
+
+def _plane(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The unit normal (Newell's) and the centre of the polygon ``pts`` (k, 3), or None
+    where it has no area."""
+    c = pts.mean(axis=0)
+    normal = np.cross(pts - c, np.roll(pts, -1, axis=0) - c).sum(axis=0)
+    norm = float(np.linalg.norm(normal))
+    return None if norm <= 1e-12 else (normal / norm, c)
+
+
+def _outline(poly: Polygons, i: int, c: np.ndarray, u: np.ndarray,
+             v: np.ndarray) -> m3d.CrossSection:
+    """Polygon ``i`` projected onto the plane through ``c`` spanned by ``u``, ``v``,
+    filled even-odd (a self-crossing outline still gives a valid region)."""
+    pts = poly.vertices[poly.offsets[i]:poly.offsets[i + 1]]
+    return m3d.CrossSection([np.column_stack([(pts - c) @ u, (pts - c) @ v])],
+                            m3d.FillRule.EvenOdd)
+
+
+def plate_groups(poly: Polygons, keys: np.ndarray | None = None
+                 ) -> tuple[list[np.ndarray], np.ndarray]:
+    """Which polygons print as one plate, and how thick.
+
+    Polygons with no area print as nothing. Coplanar polygons of the same colour
+    (``keys`` (p,) int64, colors.polygon_keys; all one colour by default) whose boxes
+    meet make one plate, their outlines united in the plane: a planar plant's leaves
+    overlap in one plane, and plates unioned there face to face came out of the union
+    with crossing faces and non-manifold edges wherever the plane was not one of the
+    axes' (a plant turned about z, or copies at other than quarter turns; 3 to 19
+    non-manifold edges). Coplanar polygons of different colours that meet keep their
+    own plates, a layer apart (PLATE_STEP thicker a side per colour, in the order of
+    the keys): then no faces of theirs are coplanar.
+
+    Returns each plate's polygons ((m,) int64, in drawing order; plates in the order
+    of their first polygon) and (q,) int64 its layer.
+    """
+    if len(poly) == 0:
+        return [], np.zeros(0, dtype=np.int64)
+    v, starts = poly.vertices, poly.offsets[:-1]
+    count = np.diff(poly.offsets)
+    # Newell's normal of every polygon at once: the sum of p_i x p_i+1 around it
+    after = np.arange(1, len(v) + 1)
+    after[poly.offsets[1:] - 1] = starts
+    normal = np.add.reduceat(np.cross(v, v[after]), starts)
+    norm = np.linalg.norm(normal, axis=1)
+    centre = np.add.reduceat(v, starts) / count[:, None]
+    some = np.flatnonzero(norm > 1e-12)
+    u, w_ = _frames(normal[some] / norm[some, None])
+    valid = [int(i) for i, a, b in zip(some, u, w_)
+             if _outline(poly, int(i), centre[i], a, b).area() > 1e-12]
+    if not valid:
+        return [], np.zeros(0, dtype=np.int64)
+    keys = np.zeros(len(poly), dtype=np.int64) if keys is None else np.asarray(keys)
+    w = normal[valid] / norm[valid, None]
+    # one sign per plane: the largest component positive
+    w *= np.sign(w[np.arange(len(w)), np.argmax(np.abs(w), axis=1)])[:, None]
+    c = centre[valid]
+    lo = np.minimum.reduceat(v, starts)[valid]
+    hi = np.maximum.reduceat(v, starts)[valid]
+    from .kdtree import cKDTree
+
+    pairs = cKDTree(np.column_stack([w, np.einsum("ij,ij->i", w, c)])).query_pairs(
+        COPLANAR, output_type="ndarray")
+    reach = 2.0 * PLATE_GROWTH
+    a, b = pairs[:, 0], pairs[:, 1]
+    meet = np.all((lo[a] - reach <= hi[b]) & (lo[b] - reach <= hi[a]), axis=1)
+    parent = np.arange(len(valid))
+
+    def root(x: int) -> int:
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    for x, y in zip(a[meet].tolist(), b[meet].tolist()):
+        rx, ry = root(x), root(y)
+        parent[max(rx, ry)] = min(rx, ry)
+    cluster = np.array([root(x) for x in range(len(valid))])
+    members: dict[tuple[int, int], list[int]] = {}
+    for x, i in enumerate(valid):
+        members.setdefault((int(cluster[x]), int(keys[i])), []).append(i)
+    groups = sorted(members.items(), key=lambda kv: kv[1][0])
+    colours: dict[int, list[int]] = {}
+    for cl, k in sorted(members):
+        colours.setdefault(cl, []).append(k)
+    layer = [colours[cl].index(k) for (cl, k), _ in groups]
+    return ([np.asarray(m, dtype=np.int64) for _, m in groups],
+            np.asarray(layer, dtype=np.int64))
 
 
 def plates(poly: Polygons, thickness: float, grow: float = 0.0,
-           which: np.ndarray | None = None) -> tuple[list[m3d.Manifold], list[int]]:
-    """Each polygon as one plate ``thickness`` mm thick, centred on the polygon's plane.
+           which: np.ndarray | None = None,
+           groups: tuple[list[np.ndarray], np.ndarray] | None = None
+           ) -> tuple[list[m3d.Manifold], list[int]]:
+    """One plate per group of polygons (``groups``, :func:`plate_groups`' answer;
+    by default of all polygons as one colour), about
+    ``thickness`` mm thick (PLATE_STEP more a side per layer), centred on the plane
+    of its first polygon.
 
-    The polygon (convex or not) is projected onto its best-fit plane (Newell's
-    normal), filled with manifold3d's cross-section (even-odd: a self-crossing
-    outline still gives a valid region), grown by PLATE_GROWTH (mitred, squared past
-    twice that: mitres up to 20 times it made 3 % fewer triangles on the bush, but a
-    sliver of a leaf at 22.5° a spike whose faces crossed), extruded, and moved into
-    place. Polygons with no area give nothing. ``grow`` (mm): each plate grown by that
-    much more on every side (materials.regions); ``which`` (k,) int64: only these
-    polygons.
+    Each polygon is projected onto that plane (Newell's normal) and filled with
+    manifold3d's cross-section (even-odd); a group's outlines are united, grown by
+    PLATE_GROWTH (mitred, squared past twice that: mitres up to 20 times 1 µm made
+    3 % fewer triangles on the bush, but a sliver of a leaf at 22.5° a spike whose
+    faces crossed), extruded, and moved into place. ``grow`` (mm): each plate grown
+    by that much more on every side (materials.regions); ``which`` (k,) int64: only
+    these plates (numbered as :func:`plate_groups` gives them).
 
-    Returns the plates and, for each, the index of its polygon.
+    Returns the plates and, for each, its first polygon.
     """
+    groups, layer = plate_groups(poly) if groups is None else groups
     parts: list[m3d.Manifold] = []
     owner: list[int] = []
-    for i in range(len(poly)) if which is None else which.tolist():
-        pts = poly.vertices[poly.offsets[i]:poly.offsets[i + 1]]
-        c = pts.mean(axis=0)
-        normal = np.cross(pts - c, np.roll(pts, -1, axis=0) - c).sum(axis=0)  # Newell
-        norm = float(np.linalg.norm(normal))
-        if norm <= 1e-12:
-            continue
-        w = normal / norm
+    for g in range(len(groups)) if which is None else which.tolist():
+        first = int(groups[g][0])
+        w, c = _plane(poly.vertices[poly.offsets[first]:poly.offsets[first + 1]])
         u, v = _perpendiculars(w)
-        flat = np.column_stack([(pts - c) @ u, (pts - c) @ v])
-        section = m3d.CrossSection([flat], m3d.FillRule.EvenOdd)
-        if section.area() <= 1e-12:
-            continue
+        outlines = [_outline(poly, int(i), c, u, v) for i in groups[g]]
+        section = outlines[0] if len(outlines) == 1 else m3d.CrossSection.batch_boolean(
+            outlines, m3d.OpType.Add)
         section = section.offset(PLATE_GROWTH + grow, m3d.JoinType.Miter, 2.0)
-        plate = section.extrude(thickness + 2.0 * grow).translate(
-            (0.0, 0.0, -thickness / 2.0 - grow))
+        t = thickness + 2.0 * (grow + PLATE_STEP * int(layer[g]))
+        plate = section.extrude(t).translate((0.0, 0.0, -t / 2.0))
         # columns: images of the local x, y, z axes, then the translation
         frame = np.column_stack([u, v, w, c])
         # an original of its own, whose ID its triangles carry (moved, an extrusion
         # keeps the ID the extrusion made, and reports none)
-        plate = plate.transform(frame).as_original()
-        if not plate.is_empty():
-            parts.append(plate)
-            owner.append(i)
+        parts.append(plate.transform(frame).as_original())
+        owner.append(first)
     return parts, owner
 
 
@@ -246,8 +347,10 @@ class Recipe:
     make them again, grown.
 
     seg : the n segments; roll (n,) float64 and facets (n, 2) int64 as they were
-    built; poly, thickness and owner ((q,) int64, the polygon of each plate made)
-    the plates'; tolerance the capsules' (see :func:`capsules`).
+    built; poly, thickness, owner ((q,) int64, the first polygon of each plate made)
+    and groups (:func:`plate_groups`' answer, or None: of one colour) the plates',
+    grown by plate_grow (mm) as they were built; tolerance the capsules' (see
+    :func:`capsules`).
     """
 
     seg: Segments
@@ -257,6 +360,8 @@ class Recipe:
     thickness: float
     owner: np.ndarray
     tolerance: float = 0.0
+    groups: tuple[list[np.ndarray], np.ndarray] | None = None
+    plate_grow: float = 0.0
 
     def parts(self, grow: float = 0.0,
               which: np.ndarray | None = None) -> list[m3d.Manifold]:
@@ -274,6 +379,6 @@ class Recipe:
         seg = replace(seg, radius=seg.radius + grow)
         out = capsules(seg, 0.0, self.roll[mine], self.facets[mine], self.tolerance)
         if theirs is None or len(theirs):
-            polygons = self.owner if theirs is None else self.owner[theirs]
-            out += plates(self.poly, self.thickness, grow, polygons)[0]
+            out += plates(self.poly, self.thickness, self.plate_grow + grow, theirs,
+                          self.groups)[0]
         return out

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import shutil
@@ -84,3 +85,13 @@ def slice_to_gcode(path: Path, build_volume: tuple[float, float, float], tmp: Pa
     assert "could not fit" not in log.lower(), log[-2000:]
     assert gcode.is_file() and gcode.stat().st_size > 1000, log[-2000:]
     return gcode
+
+
+def leafy(copies: int = 1, turn: float = 0.0) -> str:
+    """A planar plant with leaves (ABOP-style, the leaves of three depths overlapping
+    in its plane), standing in the plane through z turned ``turn``° from x-z."""
+    c, s = math.cos(math.radians(turn)), math.sin(math.radians(turn))
+    return ('name = "leafy"\n[lsystem]\naxiom = "A"\niterations = 3\nangle = 72\n'
+            'rules = ["A -> F[+A{-f++f++f}]F[-A{-f++f++f}]A"]\n[turtle]\nstep = 2.0\n'
+            f"radius = 0.4\nheading = [{c!r}, {s!r}, 0]\nup = [{-s!r}, {c!r}, 0]\n"
+            f'[symmetry]\ncopies = {copies}\n[print]\nbase = "plinth"\n')

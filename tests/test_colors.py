@@ -16,7 +16,7 @@ from fabricate import colors, pipeline, preview, profiles, spec, turtle
 from fabricate.cli import app
 from fabricate.segments import radial_copies
 
-from conftest import paper_flower, slice_to_gcode, slicer_info
+from conftest import leafy, paper_flower, slice_to_gcode, slicer_info
 from test_export import read_3mf_strict
 
 X1C = profiles.load("bambu-x1c")  # four filaments
@@ -199,6 +199,15 @@ def test_multi_material_samples_give_one_closed_part_per_filament(name, tmp_path
     b = pipeline.build(s, X1C, tmp_path, multi_material=True)
     assert _check_parts(tmp_path / f"{name}.3mf", b.report, tmp_path) == X1C.filaments
     assert b.report["multi_material_margin_mm"] > 0
+
+
+@pytest.mark.parametrize("copies, turn", [(6, 0), (1, 45)])
+def test_a_leafy_plant_off_the_axes_gives_one_closed_part_per_filament(tmp_path, copies, turn):
+    # its union failed before its coplanar leaves were united (test_pipeline); turned
+    # 45°, its whole came out with 2 faces pymeshlab reports crossing that do not
+    # (crossings.py)
+    b = pipeline.build(spec.loads(leafy(copies, turn)), X1C, tmp_path, multi_material=True)
+    assert _check_parts(tmp_path / "leafy.3mf", b.report, tmp_path) == X1C.filaments
 
 
 def test_filament_count_caps_the_parts(tmp_path):

@@ -12,7 +12,7 @@ import pytest
 import trimesh
 from scipy.spatial import cKDTree
 
-from fabricate import instances, pipeline, profiles, reduce, solids, spec, turtle, union
+from fabricate import colors, instances, pipeline, profiles, reduce, solids, spec, turtle, union
 from fabricate.mesh import Sources, built_behind, from_manifold
 from fabricate.profiles import Tolerances
 from fabricate.segments import rotation_z
@@ -468,7 +468,10 @@ def test_leaves_are_shared_with_the_placements_they_are_drawn_in_and_keep_their_
     caps = solids.capsules(r.segments.select(shared.build), TOL.chord_error,
                            np.zeros(len(shared.build)), r.facets[shared.build])
     thick = pipeline.plate_thickness(TOL)
-    plates, owner = solids.plates(poly, thick)
+    # as the build groups them (by colour): one plate a leaf, which sharing needs
+    leaves = solids.plate_groups(poly, colors.polygon_keys(drawn, poly, s.color_by))
+    assert len(leaves[0]) == len(poly)
+    plates, owner = solids.plates(poly, thick, groups=leaves)
     ids = {p.original_id(): int(i) for i, p in zip(shared.build, caps)}
     ids.update({p.original_id(): m + k for k, p in enumerate(plates)})
     table = dict(zip(shared.build.tolist(), caps))
@@ -477,7 +480,10 @@ def test_leaves_are_shared_with_the_placements_they_are_drawn_in_and_keep_their_
     flat = union.section(solids.capsules(r.segments, TOL.chord_error, np.zeros(m), r.facets)
                          + plates)
     assert solid.status() == m3d.Error.NoError
-    assert len(solid.decompose()) == len(flat.decompose())
+    # the same bodies, the zero-volume residue of coincident faces dropped as the
+    # build drops it (union.drop_slivers; its count differs from union to union)
+    assert len(union.drop_slivers(solid).decompose()) == \
+        len(union.drop_slivers(flat).decompose())
     assert abs(solid.volume() - flat.volume()) / flat.volume() < 0.01
     anchors = pipeline._anchors(poly, np.asarray(owner))
     mesh = from_manifold(solid, Sources(ids, r.segments, anchors))

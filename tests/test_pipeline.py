@@ -8,7 +8,7 @@ from fabricate import pipeline, profiles, spec, union
 from fabricate.errors import SpecError
 from fabricate.mesh import GRID
 
-from conftest import MINIMAL, paper_flower
+from conftest import MINIMAL, leafy, paper_flower
 
 MK4 = profiles.load("prusa-mk4")
 
@@ -88,6 +88,39 @@ def test_flat_leaves_that_meet_on_the_plant_s_lattice_make_one_clean_solid(tmp_p
     assert b.report["polygons"] == 14 and b.report["bodies"] == 1
     stl = trimesh.load(tmp_path / "flat.stl")
     assert stl.is_watertight and stl.is_volume and len(stl.split(only_watertight=False)) == 1
+
+
+@pytest.mark.parametrize("copies, turn", [(6, 0), (3, 0), (5, 0), (1, 17), (1, 45), (1, 60)])
+def test_a_planar_leafy_plant_off_the_axes_builds_one_clean_solid(tmp_path, copies, turn):
+    # each of these failed as "not a clean solid" (3 to 19 non-manifold edges, up to
+    # 30 crossing faces) until coplanar leaves were united in their plane
+    # (solids.plate_groups); in the axes' planes (copies 1, 2, 4, unturned) it built
+    b = pipeline.build(spec.loads(leafy(copies, turn)), MK4, tmp_path)
+    r = b.report
+    assert r["polygons"] == 26 * copies and r["bodies"] == 1
+    assert r["colors"] == 4  # stems of depths 0-2, leaves of 1-3: each keeps its own
+    stl = trimesh.load(tmp_path / "leafy.stl")
+    assert stl.is_watertight and stl.is_volume and len(stl.split(only_watertight=False)) == 1
+
+
+@pytest.mark.parametrize("rule, angle, radius, copies, base", [
+    ("F[+A{+f-f-f-f}]F[-A{+f-f-f}]A", 36, 0.5, 5, "plinth"),
+    ("F[+A{+f-ff-f}]F[-A{&f^f^f}]A", 120, 0.2, 3, "auto"),
+])
+def test_leaves_that_meet_in_defects_are_grown_again(rule, angle, radius, copies, base):
+    # two of 120 random leafy plants (turned 45° about z, standing) whose first union
+    # kept crossing faces on their leaves that did not mend (5; 1 non-manifold edge
+    # and 10); with their plates a micron larger they build
+    s = spec.loads(f'[lsystem]\naxiom = "A"\niterations = 2\nangle = {angle}\n'
+                   f'rules = ["A -> {rule}"]\n[turtle]\nstep = 2\nradius = {radius}\n'
+                   "heading = [0.7071067811865476, 0.7071067811865475, 0]\n"
+                   "up = [-0.7071067811865475, 0.7071067811865476, 0]\n"
+                   f'[symmetry]\ncopies = {copies}\n[print]\nbase = "{base}"\n')
+    b = pipeline.build(s, MK4, None, preview_png=False)
+    r = b.report
+    assert r["union_attempts"] == 2 and r["bodies"] == 1 and r["self_intersecting_faces"] == 0
+    mesh = trimesh.Trimesh(b.mesh.vertices, b.mesh.faces, process=False)
+    assert mesh.is_watertight and mesh.is_winding_consistent and mesh.body_count == 1
 
 
 def test_polygons_become_part_of_the_one_solid():

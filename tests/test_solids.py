@@ -151,20 +151,24 @@ def test_capsules_at_a_tolerance_are_the_same_capsules_and_their_union_keeps_it(
     ([[10, 0, 0], [20, 0, 0], [20, 10, 0], [10, 10, 0]], "edge"),
     ([[10, 10, 0], [20, 10, 0], [20, 20, 0], [10, 20, 0]], "corner"),
 ])
-def test_plates_that_share_an_edge_or_a_corner_overlap_into_one_clean_body(second, shared):
+@pytest.mark.parametrize("colours", [(0, 0), (0, 3)])
+def test_plates_that_share_an_edge_or_a_corner_overlap_into_one_clean_body(second, shared,
+                                                                           colours):
     # flat leaves on a lattice of the plant's angles meet exactly: touching, the union
     # kept both side walls back to back or met along one edge; grown by PLATE_GROWTH
     # they overlap, and the union is one closed body: the two grown squares, less
-    # their overlap
+    # their overlap. Of one colour they are one plate; of two, two plates a layer
+    # apart, the second PLATE_STEP thicker a side
     import trimesh
 
     from fabricate.segments import Polygons
     v = np.array([[0, 0, 0], [10, 0, 0], [10, 10, 0], [0, 10, 0]] + second, dtype=float)
     poly = Polygons(v, np.array([0, 4, 8]), np.zeros(2, np.int64), np.zeros(2, np.int64),
                     np.zeros(2, np.int64))
-    parts, owner = solids.plates(poly, 0.9)
-    assert owner == [0, 1]
-    mm = (parts[0] + parts[1]).to_mesh64()
+    parts, owner = solids.plates(poly, 0.9, groups=solids.plate_groups(poly, np.array(colours)))
+    assert owner == ([0] if colours[0] == colours[1] else [0, 1])
+    mm = m3d.Manifold.batch_boolean(parts, m3d.OpType.Add).to_mesh64() if len(parts) > 1 \
+        else parts[0].to_mesh64()
     mesh = trimesh.Trimesh(np.asarray(mm.vert_properties)[:, :3], np.asarray(mm.tri_verts))
     assert mesh.is_watertight and mesh.is_volume and len(mesh.split(only_watertight=False)) == 1
     _, uses = np.unique(mesh.edges_sorted, axis=0, return_counts=True)
@@ -172,4 +176,30 @@ def test_plates_that_share_an_edge_or_a_corner_overlap_into_one_clean_body(secon
     g = solids.PLATE_GROWTH
     side = 10 + 2 * g
     overlap = 2 * g * side if shared == "edge" else (2 * g) ** 2
-    assert mesh.volume == pytest.approx(0.9 * (2 * side ** 2 - overlap), rel=1e-9)
+    step = 0.0 if len(parts) == 1 else 2 * solids.PLATE_STEP
+    assert mesh.volume == pytest.approx(0.9 * (2 * side ** 2 - overlap) + step * side ** 2,
+                                        rel=1e-9)
+
+
+def test_coplanar_leaves_group_by_colour_and_apart_from_other_planes():
+    # three squares in z = 0 (the third far off), one in z = 5 over the first: the
+    # two that meet in z = 0 and are of one colour make one plate; the far one and
+    # the one above make their own; a triangle with no area makes none
+    from fabricate.segments import Polygons
+    sq = np.array([[0.0, 0, 0], [4, 0, 0], [4, 4, 0], [0, 4, 0]])
+    flat = np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0]])
+    v = np.vstack([sq, sq + [2, 2, 0], flat, sq + [50, 0, 0], sq + [0, 0, 5], sq + [1, 1, 0]])
+    offsets = np.array([0, 4, 8, 11, 15, 19, 23])
+    z = np.zeros(6, np.int64)
+    poly = Polygons(v, offsets, z, z, z)
+    groups, layer = solids.plate_groups(poly, np.array([1, 1, 1, 1, 1, 2]))
+    assert [g.tolist() for g in groups] == [[0, 1], [3], [4], [5]]
+    assert layer.tolist() == [0, 0, 0, 1]  # the last a colour of its own among 0 and 1
+    parts, owner = solids.plates(poly, 0.5, groups=(groups, layer))
+    assert owner == [0, 3, 4, 5]
+    g = solids.PLATE_GROWTH
+    # two 4 mm squares overlapping by 2 mm, grown by g (mitred corners stay square)
+    union_area = 2 * (4 + 2 * g) ** 2 - (2 + 2 * g) ** 2
+    assert parts[0].volume() == pytest.approx(0.5 * union_area, rel=1e-9)
+    assert parts[3].volume() == pytest.approx((0.5 + 2 * solids.PLATE_STEP) * (4 + 2 * g) ** 2,
+                                              rel=1e-9)
