@@ -199,8 +199,12 @@ PLATE_GROWTH = 1e-3
 # (mm) a side, a step per colour (plate_groups' layers): exactly coplanar faces of
 # plates turned off the axes come out of the union as crossing faces.
 PLATE_STEP = 2e-3
-# Polygons whose planes agree to this (unit normals, and offsets in mm) are coplanar.
-COPLANAR = 1e-9
+# Polygons whose planes agree to about this (unit normals, and offsets in mm) are
+# coplanar (the turtle's rounding is near 1e-15 of the figure's size).
+COPLANAR = 1e-7
+# Coplanar plates of different colours whose boxes come this near (mm) are layered:
+# beyond what plates grow by (PLATE_GROWTH, grown again at most twice by as much).
+PLATE_MEET = 0.01
 
 
 def _frames(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -235,13 +239,16 @@ def plate_groups(poly: Polygons, keys: np.ndarray | None = None
 
     Polygons with no area print as nothing. Coplanar polygons of the same colour
     (``keys`` (p,) int64, colors.polygon_keys; all one colour by default) whose boxes
-    meet make one plate, their outlines united in the plane: a planar plant's leaves
-    overlap in one plane, and plates unioned there face to face came out of the union
-    with crossing faces and non-manifold edges wherever the plane was not one of the
-    axes' (a plant turned about z, or copies at other than quarter turns; 3 to 19
-    non-manifold edges). Coplanar polygons of different colours that meet keep their
-    own plates, a layer apart (PLATE_STEP thicker a side per colour, in the order of
-    the keys): then no faces of theirs are coplanar.
+    come within PLATE_MEET of each other make one plate (and what comes so near them),
+    their outlines united in the plane: a planar plant's leaves overlap in one plane,
+    and plates unioned there face to face came out of the union with crossing faces
+    and non-manifold edges wherever the plane was not one of the axes' (a plant turned
+    about z, or copies at other than quarter turns; 3 to 19 non-manifold edges).
+    Coplanar polygons of different colours that come so near keep their own plates,
+    a layer apart (PLATE_STEP thicker a side per colour, in the order of the keys of
+    all that come near each other): then no faces of theirs are coplanar. (Joining
+    every coplanar polygon of a colour, however far apart, failed the same plant with
+    five and six copies.)
 
     Returns each plate's polygons ((m,) int64, in drawing order; plates in the order
     of their first polygon) and (q,) int64 its layer.
@@ -257,8 +264,8 @@ def plate_groups(poly: Polygons, keys: np.ndarray | None = None
     norm = np.linalg.norm(normal, axis=1)
     centre = np.add.reduceat(v, starts) / count[:, None]
     some = np.flatnonzero(norm > 1e-12)
-    u, w_ = _frames(normal[some] / norm[some, None])
-    valid = [int(i) for i, a, b in zip(some, u, w_)
+    across, up = _frames(normal[some] / norm[some, None])
+    valid = [int(i) for i, a, b in zip(some, across, up)
              if _outline(poly, int(i), centre[i], a, b).area() > 1e-12]
     if not valid:
         return [], np.zeros(0, dtype=np.int64)
@@ -267,47 +274,60 @@ def plate_groups(poly: Polygons, keys: np.ndarray | None = None
     # one sign per plane: the largest component positive
     w *= np.sign(w[np.arange(len(w)), np.argmax(np.abs(w), axis=1)])[:, None]
     c = centre[valid]
-    lo = np.minimum.reduceat(v, starts)[valid]
-    hi = np.maximum.reduceat(v, starts)[valid]
+    lo = np.minimum.reduceat(v, starts)[valid] - PLATE_MEET
+    hi = np.maximum.reduceat(v, starts)[valid] + PLATE_MEET
     from .kdtree import cKDTree
 
-    pairs = cKDTree(np.column_stack([w, np.einsum("ij,ij->i", w, c)])).query_pairs(
-        COPLANAR, output_type="ndarray")
-    reach = 2.0 * PLATE_GROWTH
+    # planes to COPLANAR's grid, neighbouring cells joined: a few planes however many
+    # polygons lie in them (all pairs of a flat plant's leaves would be millions)
+    cell, plane = np.unique(np.round(np.column_stack([w, np.einsum("ij,ij->i", w, c)])
+                                     / COPLANAR).astype(np.int64), axis=0, return_inverse=True)
+    plane = _components(len(cell), cKDTree(cell.astype(np.float64)).query_pairs(
+        1.5, p=np.inf, output_type="ndarray"))[plane.reshape(-1)]
+    # polygons of one plane whose boxes come near each other (each box against those
+    # whose centres lie within the widest box of all, per axis)
+    pairs = cKDTree((lo + hi) / 2.0).query_pairs(float((hi - lo).max()), p=np.inf,
+                                                 output_type="ndarray")
     a, b = pairs[:, 0], pairs[:, 1]
-    meet = np.all((lo[a] - reach <= hi[b]) & (lo[b] - reach <= hi[a]), axis=1)
-    parent = np.arange(len(valid))
+    near = np.all((lo[a] <= hi[b]) & (lo[b] <= hi[a]), axis=1) & (plane[a] == plane[b])
+    a, b = a[near], b[near]
+    k = keys[np.asarray(valid)]
+    # one plate: near polygons of one colour, and what is near them; a layer each: the
+    # colours of polygons near each other, and of what is near them
+    same = _components(len(valid), np.column_stack([a, b])[k[a] == k[b]])
+    cluster = _components(len(valid), np.column_stack([a, b]))
+    members: dict[int, list[int]] = {}  # positions in valid, in drawing order
+    for x in range(len(valid)):
+        members.setdefault(int(same[x]), []).append(x)
+    groups = sorted(members.values())
+    colours: dict[int, set[int]] = {}
+    for x in range(len(valid)):
+        colours.setdefault(int(cluster[x]), set()).add(int(k[x]))
+    order = {cl: sorted(ks) for cl, ks in colours.items()}
+    layer = [order[int(cluster[g[0]])].index(int(k[g[0]])) for g in groups]
+    at = np.asarray(valid, dtype=np.int64)
+    return [at[g] for g in groups], np.asarray(layer, dtype=np.int64)
 
-    def root(x: int) -> int:
-        while parent[x] != x:
-            parent[x] = parent[parent[x]]
-            x = parent[x]
-        return x
 
-    for x, y in zip(a[meet].tolist(), b[meet].tolist()):
-        rx, ry = root(x), root(y)
-        parent[max(rx, ry)] = min(rx, ry)
-    cluster = np.array([root(x) for x in range(len(valid))])
-    members: dict[tuple[int, int], list[int]] = {}
-    for x, i in enumerate(valid):
-        members.setdefault((int(cluster[x]), int(keys[i])), []).append(i)
-    groups = sorted(members.items(), key=lambda kv: kv[1][0])
-    colours: dict[int, list[int]] = {}
-    for cl, k in sorted(members):
-        colours.setdefault(cl, []).append(k)
-    layer = [colours[cl].index(k) for (cl, k), _ in groups]
-    return ([np.asarray(m, dtype=np.int64) for _, m in groups],
-            np.asarray(layer, dtype=np.int64))
+def _components(n: int, pairs: np.ndarray) -> np.ndarray:
+    """(n,) int64 a label of the component of each of n items joined by ``pairs``
+    (k, 2) int64."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    graph = coo_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])),
+                       shape=(n, n))
+    return connected_components(graph, directed=False)[1].astype(np.int64)
 
 
 def plates(poly: Polygons, thickness: float, grow: float = 0.0,
            which: np.ndarray | None = None,
            groups: tuple[list[np.ndarray], np.ndarray] | None = None
            ) -> tuple[list[m3d.Manifold], list[int]]:
-    """One plate per group of polygons (``groups``, :func:`plate_groups`' answer;
-    by default of all polygons as one colour), about
-    ``thickness`` mm thick (PLATE_STEP more a side per layer), centred on the plane
-    of its first polygon.
+    """One plate per group of polygons (``groups``, :func:`plate_groups`' answer; by
+    default of all polygons as one colour), ``thickness`` mm thick (PLATE_STEP more a
+    side per layer), centred on the plane of its first polygon.
 
     Each polygon is projected onto that plane (Newell's normal) and filled with
     manifold3d's cross-section (even-odd); a group's outlines are united, grown by

@@ -182,9 +182,10 @@ def test_plates_that_share_an_edge_or_a_corner_overlap_into_one_clean_body(secon
 
 
 def test_coplanar_leaves_group_by_colour_and_apart_from_other_planes():
-    # three squares in z = 0 (the third far off), one in z = 5 over the first: the
-    # two that meet in z = 0 and are of one colour make one plate; the far one and
-    # the one above make their own; a triangle with no area makes none
+    # three squares in z = 0 (the third far off), one in z = 5 over the first, one
+    # more in z = 0 of another colour over the first two: the two of one colour that
+    # meet in z = 0 make one plate, the far one and the one above their own, the
+    # other colour its own a layer thicker; a triangle with no area makes none
     from fabricate.segments import Polygons
     sq = np.array([[0.0, 0, 0], [4, 0, 0], [4, 4, 0], [0, 4, 0]])
     flat = np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0]])
@@ -194,7 +195,7 @@ def test_coplanar_leaves_group_by_colour_and_apart_from_other_planes():
     poly = Polygons(v, offsets, z, z, z)
     groups, layer = solids.plate_groups(poly, np.array([1, 1, 1, 1, 1, 2]))
     assert [g.tolist() for g in groups] == [[0, 1], [3], [4], [5]]
-    assert layer.tolist() == [0, 0, 0, 1]  # the last a colour of its own among 0 and 1
+    assert layer.tolist() == [0, 0, 0, 1]
     parts, owner = solids.plates(poly, 0.5, groups=(groups, layer))
     assert owner == [0, 3, 4, 5]
     g = solids.PLATE_GROWTH
@@ -203,3 +204,20 @@ def test_coplanar_leaves_group_by_colour_and_apart_from_other_planes():
     assert parts[0].volume() == pytest.approx(0.5 * union_area, rel=1e-9)
     assert parts[3].volume() == pytest.approx((0.5 + 2 * solids.PLATE_STEP) * (4 + 2 * g) ** 2,
                                               rel=1e-9)
+
+
+def test_a_flat_plant_s_leaves_print_as_few_plates():
+    # 6,560 leaves in one plane, of 8 depths: 20 plates, each of one colour; where
+    # all 8 colours come near each other, 8 layers. Planes are found without
+    # comparing every pair of polygons
+    from fabricate import colors, pipeline, spec, turtle
+    s = spec.loads('[lsystem]\naxiom = "A"\niterations = 8\nangle = 30\n'
+                   'rules = ["A -> F[+A{+f-f-f}][-A{-f+f+f}]FA"]\n[turtle]\nstep = 4\n'
+                   "step_scale = 0.7\nradius = 0.4\nheading = [1, 0, 0]\nup = [0, 0, 1]\n")
+    mods, n = pipeline.derive(s)
+    drawn, poly = turtle.interpret(mods, s.turtle, s.lsystem.angle, n)
+    keys = colors.polygon_keys(drawn, poly, s.color_by)
+    groups, layer = solids.plate_groups(poly, keys)
+    assert len(poly) == 6560 and len(groups) == 20 and layer.max() == 7
+    assert sorted(np.concatenate(groups).tolist()) == list(range(len(poly)))
+    assert all(len(set(keys[g].tolist())) == 1 for g in groups)
