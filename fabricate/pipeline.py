@@ -190,23 +190,18 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
             base = replace(base, radius=np.maximum(base.radius, tol.min_radius))
         # colour regions are rebuilt from every capsule's solid (materials.regions)
         sharing = isinstance(spec.lsystem.axiom, str) and not multi_material
-        # the plates: coplanar leaves of one colour print as one (solids.plate_groups),
-        # which the shared plan's one plate per polygon cannot place
-        leaf_keys = colors.polygon_keys(base, poly, spec.color_by)
-        leaf_groups, layers = solids.plate_groups(poly, leaf_keys)
-        one_each = all(len(m) == 1 for m in leaf_groups) and not layers.any()
-        # the placements of shared sub-structures are read off the drawn segments on a
-        # thread of their own while those are reduced (numpy and scipy let go of the
-        # GIL; flower n = 7: 0.13 s of fits that ran after the reduction's 0.43 s)
+        # the plates (solids.plate_groups) and the placements of shared sub-structures
+        # are read off the drawn segments on a thread of their own while those are
+        # reduced (numpy and scipy let go of the GIL; flower n = 7: 0.13 s of fits that
+        # ran after the reduction's 0.43 s; the bush: 0.15 s of plates, most of it
+        # importing scipy's graphs)
         with ThreadPoolExecutor(1) as pool:
-            placed = pool.submit(instances.placements, spec.lsystem.axiom,
-                                 spec.lsystem.grammar, iterations, base,
-                                 poly if one_each else None) \
-                if sharing else None
+            ahead = pool.submit(_leaves_and_placements, spec, iterations, base, poly, sharing)
             plan_r = reduce.reduce(base, tol.chord_error)
+            leaves, placed = ahead.result()
             shared = None
             if placed is not None:
-                plan_r, shared = _shared_plan(base, tol, spec.copies, placed.result(), plan_r)
+                plan_r, shared = _shared_plan(base, tol, spec.copies, placed, plan_r)
             reduced = plan_r.segments
     if len(reduced) * spec.copies > MAX_CAPSULES:
         raise SpecError(f"lsystem.iterations: the figure keeps {len(reduced) * spec.copies:,} "
@@ -232,7 +227,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
             mesh, verification, attempts, info = _solidify_verified(
                 reduced, plan_r.facets, poly, spec.copies, tol,
                 plate_thickness(tol), plan, whole=multi_material,
-                shared=shared, leaves=(leaf_groups, layers),
+                shared=shared, leaves=leaves,
                 ahead=None if multi_material else products.start)
         low, high = mesh.bounds()
         size = high - low
@@ -502,6 +497,21 @@ def _threemf(spec: Spec, mesh: Mesh, tri_color: np.ndarray, palette: list[tuple[
         return export.threemf_parts_bytes([m for _, m in parts], [k for k, _ in parts],
                                           spec.palette, spec.name, meta, thumb)
     return export.threemf_bytes(mesh, spec.name, meta, tri_color, palette, thumb)
+
+
+def _leaves_and_placements(spec: Spec, iterations: int, base: Segments, poly: Polygons,
+                           sharing: bool
+                           ) -> tuple[tuple[list[np.ndarray], np.ndarray],
+                                      instances.Placements | None]:
+    """Which polygons print as one plate (solids.plate_groups, by their colours), and
+    where the derivation places its sub-structures (instances.placements; None where
+    not ``sharing``), their polygons with them only where each prints as a plate of
+    its own: the shared plan places one plate per polygon."""
+    leaves = solids.plate_groups(poly, colors.polygon_keys(base, poly, spec.color_by))
+    one_each = all(len(m) == 1 for m in leaves[0]) and not leaves[1].any()
+    placed = instances.placements(spec.lsystem.axiom, spec.lsystem.grammar, iterations,
+                                  base, poly if one_each else None) if sharing else None
+    return leaves, placed
 
 
 def _shared_plan(base: Segments, tol: Tolerances, copies: int,
