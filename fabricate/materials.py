@@ -74,11 +74,15 @@ def regions(recipe: Recipe, part_keys: np.ndarray, mode: str, colours: list[list
         return made.transform(moved)
 
     first = territory(0, colours[0])
-    taken = first
+    taken, later = first, None
     out: list[tuple[int, m3d.Manifold]] = []
     for i, group in enumerate(colours[1:], start=1):
         mine = territory(i, group)
         out.append((group[0], solid ^ (mine - taken)))
         taken = taken + mine
-    out.insert(0, (colours[0][0], solid - (taken - first)))
+        later = mine if later is None else later + mine
+    # the later territories less the first, not all of them less the first: the first
+    # is part of that union's surface, and cut from it left faces that cross (a flat
+    # plant on a plinth: 72; its first colour came out not closed)
+    out.insert(0, (colours[0][0], solid - (later - first)))
     return [(k, r) for k, r in out if not r.is_empty()]

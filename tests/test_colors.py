@@ -210,6 +210,25 @@ def test_a_leafy_plant_off_the_axes_gives_one_closed_part_per_filament(tmp_path,
     assert _check_parts(tmp_path / "leafy.3mf", b.report, tmp_path) == X1C.filaments
 
 
+@pytest.mark.parametrize("rule, n, angle, radius, copies, heading", [
+    ("F[+A{-f++f++f}]F[-A{+f-f-f-f}]A", 3, 60, 0.5, 1, "0.5000000000000001, 0.8660254037844386"),
+    ("F[+A{+f-f-f}]F[-A{+f-ff-f}]A", 2, 45, 1.0, 2, "1, 0"),
+])
+def test_a_flat_plant_on_a_plinth_gives_one_closed_part_per_filament(tmp_path, rule, n, angle,
+                                                                     radius, copies, heading):
+    # two of 120 random leafy plants: the first colour (the plinth's) was the solid
+    # less every territory less its own, whose surface is part of theirs (72 crossing
+    # faces), and came out not closed; all 6 such failures were flat plants on plinths
+    s = spec.loads(f'name = "flat"\n[lsystem]\naxiom = "A"\niterations = {n}\n'
+                   f'angle = {angle}\nrules = ["A -> {rule}"]\n[turtle]\nstep = 4\n'
+                   f"radius = {radius}\nheading = [{heading}, 0]\nup = [0, 0, 1]\n"
+                   f'[symmetry]\ncopies = {copies}\n[print]\nbase = "plinth"\n')
+    b = pipeline.build(s, X1C, tmp_path, multi_material=True)
+    assert b.report["base"] == "plinth" and b.report["colors"] >= 3
+    assert _check_parts(tmp_path / "flat.3mf", b.report, tmp_path) == min(
+        X1C.filaments, b.report["colors"])
+
+
 def test_filament_count_caps_the_parts(tmp_path):
     s = spec.loads(flower(3, "depth"))
     b = pipeline.build(s, profiles.load("prusa-mk4"), tmp_path, multi_material=True)
