@@ -13,9 +13,9 @@ Two faces cross where they share a stretch of line of some length and each has
 corners strictly on both sides of the other's plane, or one lies on one side with an
 edge on the other and the face beyond that edge on the other side; coplanar faces,
 where they overlap with some area. Faces that only touch (at a point, or lying on
-one side of each other) do not, and as in pymeshlab's test faces on one edge never cross (the
-topology's flipped edges find a face folded over its neighbour), faces on the same
-three corners always do.
+one side of each other) do not. As in pymeshlab's test, faces on one edge never
+cross (the topology's flipped edges find a face folded over its neighbour), and faces
+on the same three corners always do.
 """
 
 from __future__ import annotations
@@ -36,7 +36,8 @@ Beyond = Callable[[list[int], int, int], "Point | None"]
 
 
 def confirmed(vertices: np.ndarray, faces: np.ndarray, flagged: np.ndarray) -> np.ndarray:
-    """(c,) int64 sorted faces of ``flagged`` (k,) int64 that cross another of them.
+    """(c,) int64 sorted faces of ``flagged`` (k,) int64 that cross another of them
+    (all of them, unconfirmed, past CONFIRM_LIMIT).
 
     vertices : (v, 3) float64; faces : (f, 3) int64.
     """
@@ -60,9 +61,9 @@ def confirmed(vertices: np.ndarray, faces: np.ndarray, flagged: np.ndarray) -> n
         # rare (an edge lying exactly on another face): a search of every face
         other = np.flatnonzero((faces == x).any(axis=1) & (faces == y).any(axis=1))
         for o in other.tolist():
-            corners = faces[o].tolist()
-            if sorted(corners) != sorted(face):
-                (z,) = [c for c in corners if c not in (x, y)]
+            theirs = faces[o].tolist()
+            if sorted(theirs) != sorted(face):
+                (z,) = [c for c in theirs if c not in (x, y)]
                 return _integers(vertices[[z]], shift)[0]
         return None
 
@@ -140,7 +141,7 @@ def _transversal(P: list[Point], Q: list[Point], f: list[int], g: list[int],
     if through_p and through_q:
         return True
     # the one that stays on one side, its edge on the other's plane
-    t, d, corners, other = (P, dp, f, Q) if through_q else (Q, dq, g, P)
+    d, corners, other = (dp, f, Q) if through_q else (dq, g, P)
     on = [k for k in range(3) if d[k] == 0]
     if len(on) != 2:
         return False
@@ -254,4 +255,5 @@ def _within(v, a, b, x) -> bool:
 
 def _along(v, a, x) -> bool:
     """The rays from ``v`` through ``a`` and ``x`` are one."""
-    return _o2(v, a, x) == 0 and (a[0] - v[0]) * (x[0] - v[0]) + (a[1] - v[1]) * (x[1] - v[1]) > 0
+    dot = (a[0] - v[0]) * (x[0] - v[0]) + (a[1] - v[1]) * (x[1] - v[1])
+    return _o2(v, a, x) == 0 and dot > 0
