@@ -43,12 +43,35 @@ def check_fits(size: np.ndarray, build_volume: tuple[float, float, float], print
             f"(a largest dimension of at most {fit:.1f} mm fits, e.g. a smaller turtle.step)")
 
 
+def fill_voids(solid: m3d.Manifold) -> m3d.Manifold:
+    """``solid`` with its closed cavities filled (see :func:`_bodies`)."""
+    parts, whole = _bodies(solid)
+    return whole if whole is not None else solid
+
+
+def _bodies(solid: m3d.Manifold) -> tuple[list[m3d.Manifold], m3d.Manifold | None]:
+    """The bodies of ``solid`` without its closed cavities, and the solid they make
+    where it had any (else None). A cavity is a shell that faces inward (negative
+    volume), where parts enclose a pocket of air (a flat plant on a plinth: leaves
+    over capsules on the disc, pockets up to 0.9 mm³). Sealed inside, it can neither
+    be seen nor cleaned (resin stays in it), and it is a body of its own to the
+    checks."""
+    parts = solid.decompose()
+    keep = [p for p in parts if p.volume() > 0.0] if len(parts) > 1 else parts
+    if len(keep) == len(parts) or not keep:
+        return parts, None
+    return keep, keep[0] if len(keep) == 1 else m3d.Manifold.batch_boolean(keep, m3d.OpType.Add)
+
+
 def islands(solid: m3d.Manifold, mode: str) -> tuple[m3d.Manifold, int, float]:
     """Keep one body: error on floating pieces, or (``drop``) keep the largest.
+    Closed cavities are filled first (:func:`_bodies`): they are not pieces.
 
     Returns (solid, pieces dropped, their volume in mm³).
     """
-    parts = solid.decompose()
+    parts, filled = _bodies(solid)
+    if filled is not None:
+        solid = filled
     if len(parts) <= 1:
         return solid, 0, 0.0
     vols = [p.volume() for p in parts]
@@ -145,6 +168,8 @@ def apply_base(solid: m3d.Manifold, base: str, cut: float, plinth_height: float,
         ops += [("translate", (0.0, 0.0, plinth_height - overlap - float(box[2]))),
                 ("add", disc)]
     solid = replay(solid, ops)
+    if base == "plinth":  # the disc can close pockets under the figure
+        solid = fill_voids(solid)
     box = np.asarray(solid.bounding_box(), dtype=np.float64)
     ops.append(("translate", (0.0, 0.0, -float(box[2]))))
     return solid.translate(ops[-1][1]), ops

@@ -98,6 +98,29 @@ def test_islands_drop_keeps_the_largest():
     assert b.report["islands_dropped_mm3"] > 0
 
 
+def test_a_closed_cavity_is_filled_and_is_not_a_piece():
+    # a 10 mm cube with a 2 mm pocket sealed inside: two shells, the inner facing in
+    hollow = m3d.Manifold.cube((10, 10, 10)) - m3d.Manifold.cube((2, 2, 2)).translate((4, 4, 4))
+    assert len(hollow.decompose()) == 2 and hollow.volume() == pytest.approx(992.0)
+    solid, dropped, _ = finish.islands(hollow, "error")
+    assert dropped == 0 and len(solid.decompose()) == 1
+    assert solid.volume() == pytest.approx(1000.0)
+
+
+def test_a_flat_plant_on_a_plinth_that_seals_pockets_builds_one_body(tmp_path):
+    # one of 120 random leafy plants, on a resin printer: its leaves over its strands
+    # on the disc sealed a pocket of 6e-4 mm³, a body of its own ("2 separate bodies")
+    s = spec.loads('name = "pocket"\n[lsystem]\naxiom = "A"\niterations = 3\n'
+                   'angle = 22.5\nrules = ["A -> F[+A{-f+f+f}]F[-A{.+f.-f.-f.}]A"]\n'
+                   "[turtle]\nstep = 2\nradius = 1.0\n"
+                   "heading = [6.123233995736766e-17, 1.0, 0]\nup = [0, 0, 1]\n"
+                   '[symmetry]\ncopies = 3\n[print]\nbase = "plinth"\n')
+    b = pipeline.build(s, profiles.load("elegoo-saturn4-ultra"), tmp_path, preview_png=False)
+    assert b.report["base"] == "plinth" and b.report["bodies"] == 1
+    stl = trimesh.load(tmp_path / "pocket.stl")
+    assert stl.is_watertight and stl.is_volume and len(stl.split(only_watertight=False)) == 1
+
+
 def test_fit_scales_a_too_big_model_down():
     s = flat_spec("F", "[print]\nbase = \"none\"\n").with_iterations(0)
     big = spec.loads(s.source.replace("step = 10", "step = 400"))
