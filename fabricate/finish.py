@@ -45,7 +45,7 @@ def check_fits(size: np.ndarray, build_volume: tuple[float, float, float], print
 
 def fill_voids(solid: m3d.Manifold) -> m3d.Manifold:
     """``solid`` with its closed cavities filled (see :func:`_bodies`)."""
-    parts, whole = _bodies(solid)
+    whole = _bodies(solid)[1]
     return whole if whole is not None else solid
 
 
