@@ -5,6 +5,7 @@ from __future__ import annotations
 import manifold3d as m3d
 import numpy as np
 
+from . import union
 from .analysis import steep
 from .errors import GeometryError
 from .mesh import areas_normals
@@ -44,32 +45,22 @@ def check_fits(size: np.ndarray, build_volume: tuple[float, float, float], print
 
 
 def fill_voids(solid: m3d.Manifold) -> m3d.Manifold:
-    """``solid`` with its closed cavities filled (see :func:`_bodies`)."""
-    whole = _bodies(solid)[1]
-    return whole if whole is not None else solid
-
-
-def _bodies(solid: m3d.Manifold) -> tuple[list[m3d.Manifold], m3d.Manifold | None]:
-    """The bodies of ``solid`` without its closed cavities, and the solid they make
-    where it had any (else None). A cavity is a shell that faces inward (negative
+    """``solid`` with its closed cavities filled: shells that face inward (negative
     volume), where parts enclose a pocket of air (a flat plant on a plinth: leaves
-    over capsules on the disc, pockets up to 0.9 mm³). Sealed inside, it can neither
-    be seen nor cleaned (resin stays in it), and it is a body of its own to the
-    checks."""
-    parts = solid.decompose()
-    keep = [p for p in parts if p.volume() > 0.0] if len(parts) > 1 else parts
-    if len(keep) == len(parts) or not keep:
-        return parts, None
-    return keep, keep[0] if len(keep) == 1 else m3d.Manifold.batch_boolean(keep, m3d.OpType.Add)
+    over capsules on the disc, pockets up to 0.9 mm³). Sealed inside, a cavity can
+    neither be seen nor cleaned (resin stays in it), and it is a body of its own to
+    the checks."""
+    whole = union.bodies(solid)[1]
+    return solid if whole is None else whole
 
 
 def islands(solid: m3d.Manifold, mode: str) -> tuple[m3d.Manifold, int, float]:
     """Keep one body: error on floating pieces, or (``drop``) keep the largest.
-    Closed cavities are filled first (:func:`_bodies`): they are not pieces.
+    Closed cavities are filled first (:func:`fill_voids`): they are not pieces.
 
     Returns (solid, pieces dropped, their volume in mm³).
     """
-    parts, filled = _bodies(solid)
+    parts, filled = union.bodies(solid)
     if filled is not None:
         solid = filled
     if len(parts) <= 1:

@@ -750,8 +750,7 @@ def _solidify_verified(seg: Segments, facets: np.ndarray, poly: Polygons, copies
             # for materials.regions, which runs (multi-material) only unshared,
             # where these are every capsule
             info["recipe"] = solids.Recipe(seg.select(built), roll[built], facets[built],
-                                           poly, thickness, plate_owner, grid, leaves,
-                                           plate_grow)
+                                           poly, thickness, grid, leaves, plate_grow)
             info["shared"] = None if shared is None else {
                 "solids": len(shared.groups), "copies": shared.copies,
                 "capsules_built": len(shared.build)}

@@ -367,10 +367,9 @@ class Recipe:
     make them again, grown.
 
     seg : the n segments; roll (n,) float64 and facets (n, 2) int64 as they were
-    built; poly, thickness, owner ((q,) int64, the first polygon of each plate made)
-    and groups (:func:`plate_groups`' answer, or None: of one colour) the plates',
-    grown by plate_grow (mm) as they were built; tolerance the capsules' (see
-    :func:`capsules`).
+    built; poly, thickness and groups (:func:`plate_groups`' answer, or None: of one
+    colour) the plates', grown by plate_grow (mm) as they were built; tolerance the
+    capsules' (see :func:`capsules`).
     """
 
     seg: Segments
@@ -378,7 +377,6 @@ class Recipe:
     facets: np.ndarray
     poly: Polygons
     thickness: float
-    owner: np.ndarray
     tolerance: float = 0.0
     groups: tuple[list[np.ndarray], np.ndarray] | None = None
     plate_grow: float = 0.0
@@ -392,7 +390,7 @@ class Recipe:
         n = len(self.seg)
         if which is None:
             mine, theirs = np.arange(n), None
-        else:  # plates numbered among those made, as plate_owner numbers them
+        else:  # plates numbered among those made, as plate_groups numbers them
             which = np.asarray(which, dtype=np.int64)
             mine, theirs = which[which < n], which[which >= n] - n
         seg = self.seg.select(mine)

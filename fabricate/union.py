@@ -185,14 +185,23 @@ SLIVER_VOLUME = 1e-9
 
 def drop_slivers(solid: m3d.Manifold) -> m3d.Manifold:
     """Remove zero-volume components (left where coincident faces of parts met)."""
+    whole = bodies(solid, SLIVER_VOLUME)[1]
+    return solid if whole is None else whole
+
+
+def bodies(solid: m3d.Manifold, share: float = 0.0
+           ) -> tuple[list[m3d.Manifold], m3d.Manifold | None]:
+    """The components of ``solid`` of more volume than ``share`` of their total (0:
+    every one that does not face inward, a closed cavity's shell), and the solid they
+    make where any were left out (else None)."""
     parts = solid.decompose()
     if len(parts) <= 1:
-        return solid
-    total = sum(abs(p.volume()) for p in parts)
-    keep = [p for p in parts if p.volume() > SLIVER_VOLUME * total]
-    if len(keep) == len(parts):
-        return solid
-    return m3d.Manifold.batch_boolean(keep, m3d.OpType.Add)
+        return parts, None
+    least = share * sum(abs(p.volume()) for p in parts)
+    keep = [p for p in parts if p.volume() > least]
+    if len(keep) == len(parts) or not keep:
+        return parts, None
+    return keep, keep[0] if len(keep) == 1 else m3d.Manifold.batch_boolean(keep, m3d.OpType.Add)
 
 
 # Long capsules are looked at in pieces this long (mm) when finding where copies

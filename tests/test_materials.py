@@ -20,8 +20,7 @@ def _branch(copies: int = 1) -> tuple[solids.Recipe, np.ndarray]:
     seg = Segments(np.array([[2.0, 0, 1], [2.0, 0, 11]]), np.array([[2.0, 0, 11], [6.0, 0, 15]]),
                    np.full(2, 0.8), np.array([0, 1]), np.zeros(2, np.int64))
     facets = solids.facets_for(seg.radius, CHORD)
-    recipe = solids.Recipe(seg, np.array([0.3, 1.9]), facets, Polygons.empty(), 0.8,
-                           np.zeros(0, np.int64))
+    recipe = solids.Recipe(seg, np.array([0.3, 1.9]), facets, Polygons.empty(), 0.8)
     return recipe, np.array([0, 1])
 
 
@@ -93,8 +92,7 @@ def test_grown_plates_are_those_of_the_polygons_that_made_plates():
     assert owner == [0, 2]
     seg = Segments(np.zeros((1, 3)), np.array([[0.0, 0, 1]]), np.full(1, 0.5), np.zeros(1, np.int64),
                    np.zeros(1, np.int64))
-    recipe = solids.Recipe(seg, np.zeros(1), solids.facets_for(seg.radius, CHORD), poly, 0.8,
-                           np.asarray(owner))
+    recipe = solids.Recipe(seg, np.zeros(1), solids.facets_for(seg.radius, CHORD), poly, 0.8)
     (grown,) = recipe.parts(0.1, np.array([2]))  # the second plate: polygon 2, 2 mm square
     side = 2.0 + 2 * (solids.PLATE_GROWTH + 0.1)
     assert grown.volume() == pytest.approx(side * side * (0.8 + 0.2), rel=1e-9)
