@@ -31,6 +31,14 @@ class GeometryError(FabricateError):
     exit_code = 3
 
 
+class TooLarge(GeometryError):
+    """The model does not fit the build volume; ``size`` (3,) float64 is its size in mm."""
+
+    def __init__(self, message: str, size) -> None:
+        super().__init__(message)
+        self.size = size
+
+
 def closest(word: str, choices: Iterable[str]) -> str:
     """Return ``" (did you mean 'x'?)"`` for the closest choice, or ``""`` when none is close."""
     match = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.5)

@@ -7,7 +7,7 @@ import numpy as np
 
 from . import union
 from .analysis import steep
-from .errors import GeometryError
+from .errors import GeometryError, TooLarge
 from .mesh import areas_normals
 
 BASES = ("none", "flat", "plinth", "auto")
@@ -33,15 +33,15 @@ def bed_shift(lo: np.ndarray, hi: np.ndarray, build_volume: tuple[float, float, 
 
 
 def check_fits(size: np.ndarray, build_volume: tuple[float, float, float], printer: str) -> None:
-    """Raise :class:`GeometryError` when a model of ``size`` (3,) mm exceeds the build volume."""
+    """Raise :class:`TooLarge` when a model of ``size`` (3,) mm exceeds the build volume."""
     bv = np.asarray(build_volume, dtype=np.float64)
     if np.any(size > bv):
         largest = float(max(size))
         fit = largest * float(min(bv / np.maximum(size, 1e-12)))
-        raise GeometryError(
+        raise TooLarge(
             f"the model is {size[0]:.1f} × {size[1]:.1f} × {size[2]:.1f} mm, larger than the "
             f"{printer} build volume {bv[0]:g} × {bv[1]:g} × {bv[2]:g} mm; make it smaller "
-            f"(a largest dimension of at most {fit:.1f} mm fits, e.g. a smaller turtle.step)")
+            f"(a largest dimension of at most {fit:.1f} mm fits, e.g. a smaller turtle.step, or build with --fit)", np.array(size, dtype=np.float64))
 
 
 def fill_voids(solid: m3d.Manifold) -> m3d.Manifold:
@@ -86,22 +86,30 @@ ORIENTATIONS = ((0, 0), (180, 0), (90, 0), (-90, 0), (0, 90), (0, -90))
 ORIENT_TIE_MM2 = 0.5
 
 
-def orient(solid: m3d.Manifold, max_overhang: float,
-           near_bed: float) -> tuple[m3d.Manifold, tuple[int, int]]:
+def orient(solid: m3d.Manifold, max_overhang: float, near_bed: float,
+           build_volume: tuple[float, float, float] | None = None
+           ) -> tuple[m3d.Manifold, tuple[int, int]]:
     """Of the six axis-aligned orientations, the one with the least overhanging area
     (counted as analysis.overhang counts it: faces within ``near_bed`` of the bed rest on
-    it), the first of those within ORIENT_TIE_MM2 of the least."""
+    it), the first of those within ORIENT_TIE_MM2 of the least; only among those in
+    which the model fits ``build_volume`` (mm), where it fits in any."""
     mm = solid.to_mesh64()
-    t = np.asarray(mm.vert_properties)[:, :3][np.asarray(mm.tri_verts).reshape(-1, 3)]
+    v = np.asarray(mm.vert_properties)[:, :3]
+    t = v[np.asarray(mm.tri_verts).reshape(-1, 3)]
     area, unit = areas_normals(t)
     centre = t.mean(axis=1)
-    over = []
+    over, fits = [], []
     for rx, ry in ORIENTATIONS:
         r = rotation_matrix(rx, ry)
         z = centre @ r.T[:, 2]
         down = steep(unit @ r.T[:, 2], z - z.min(), max_overhang, near_bed)
         over.append(float(area[down].sum()))
-    best = ORIENTATIONS[next(k for k, a in enumerate(over) if a <= min(over) + ORIENT_TIE_MM2)]
+        # the turns are quarter turns: the box turns with the model
+        size = np.abs(r) @ (v.max(axis=0) - v.min(axis=0)) if len(v) else np.zeros(3)
+        fits.append(build_volume is None or bool(np.all(size <= np.asarray(build_volume))))
+    allowed = [k for k in range(len(ORIENTATIONS)) if fits[k]] or list(range(len(ORIENTATIONS)))
+    least = min(over[k] for k in allowed)
+    best = ORIENTATIONS[next(k for k in allowed if over[k] <= least + ORIENT_TIE_MM2)]
     return (solid.rotate((float(best[0]), float(best[1]), 0.0)) if best != (0, 0) else solid), best
 
 
@@ -113,13 +121,17 @@ def rotation_matrix(rx: float, ry: float) -> np.ndarray:
     return my @ mx
 
 
+# A model no higher than this share of its width lies flat (and gets a flat base).
+FLAT_HEIGHT = 0.25
+
+
 def choose_base(solid: m3d.Manifold, base: str, cut: float) -> str:
     """Resolve ``auto``: flat for flat-lying models or ones that stand firmly once cut, else plinth."""
     if base != "auto":
         return base
     box = np.asarray(solid.bounding_box(), dtype=np.float64)
     size = box[3:] - box[:3]
-    if size[2] <= 0.25 * max(size[0], size[1]):
+    if size[2] <= FLAT_HEIGHT * max(size[0], size[1]):
         return "flat"
     cut_face = solid.slice(box[2] + cut).area()
     footprint = size[0] * size[1]

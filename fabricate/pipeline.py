@@ -21,7 +21,7 @@ import numpy as np
 
 from . import (__version__, analysis, checks, colors, export, finish, heap, instances,
                lsystem, materials, preview, reduce, report, solids, symmetry, turtle, union)
-from .errors import FabricateError, GeometryError, SpecError
+from .errors import FabricateError, GeometryError, SpecError, TooLarge
 from .mesh import (GRID, Mesh, Sources, built_behind, collapse_near, collapse_short,
                    flat_bed, from_manifold, from_pieces, to_manifold)
 from .profiles import Profile, Tolerances
@@ -139,6 +139,11 @@ def _shortest_step(mods: lsystem.Modules, spec: Spec, n: int) -> float:
     return min(lengths, default=float("inf"))
 
 
+# Builds tried with ``fit``: the first scaled by the drawn figure's box, each later one
+# further by how far the finished model (its base, its orientation) still overshot.
+FIT_ATTEMPTS = 3
+
+
 def build(spec: Spec, profile: Profile, out_dir: Path | None,
           progress: Progress | None = None, fit: bool = False, orient: bool = False,
           multi_material: bool = False, preview_png: bool = True) -> Built:
@@ -149,6 +154,30 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
     the 3MF as one closed volume per colour; ``preview_png`` renders ``<name>.png``
     (also the 3MF's thumbnail).
     """
+    shrink = 1.0
+    for attempt in range(FIT_ATTEMPTS):
+        try:
+            return _build(spec, profile, out_dir, progress, fit, orient, multi_material,
+                          preview_png, shrink)
+        except TooLarge as e:
+            if not fit or attempt == FIT_ATTEMPTS - 1:
+                raise
+            # what the figure's box did not show: a plinth's disc wider than a thin
+            # figure, an orientation that stood it up. The base does not scale with
+            # the figure, so the overshoot is removed in one step or two.
+            room = np.asarray(profile.build_volume, dtype=np.float64) - FIT_SPARE
+            shrink *= float(np.min(room / np.maximum(e.size, 1e-12)))
+    raise AssertionError("unreachable")
+
+
+# What ``fit`` leaves free of the build volume on each axis (mm).
+FIT_SPARE = 1.0
+
+
+def _build(spec: Spec, profile: Profile, out_dir: Path | None, progress: Progress | None,
+           fit: bool, orient: bool, multi_material: bool, preview_png: bool,
+           shrink: float) -> Built:
+    """:func:`build`, with the figure scaled ``shrink`` times further where ``fit``."""
     heap.share_arenas()  # before the build's threads allocate
     heap.keep_freed()
     tol = Tolerances.from_profile(profile)
@@ -178,12 +207,16 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
         if fit:
             lo, hi = _bounds(replace(base, radius=np.maximum(base.radius, tol.min_radius)),
                              poly, spec.copies)
-            ratio = float(np.min(np.asarray(tol.build_volume) / np.maximum(hi - lo, 1e-12)))
+            room = np.asarray(tol.build_volume, dtype=np.float64)
+            room[2] -= _plinth_rise(hi - lo, spec.base, orient, profile)
+            ratio = float(np.min(room / np.maximum(hi - lo, 1e-12)))
             if ratio < 1.0:
                 # scale down so the thickened model fits the bed with a millimetre to spare
-                target = float(np.max(hi - lo)) * ratio - 1.0
+                target = float(np.max(hi - lo)) * ratio - FIT_SPARE
                 f = fit_scale(base, poly, spec.copies, target, tol.min_radius)
                 base, poly, scale = base.scaled(f), poly.scaled(f), scale * f
+            if shrink < 1.0:
+                base, poly, scale = base.scaled(shrink), poly.scaled(shrink), scale * shrink
         thinnest_before = float(2.0 * base.radius.min()) if len(base) else None
         thin = base.radius < tol.min_radius
         if thin.any():
@@ -214,7 +247,7 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
     plan = _Plan(islands=spec.islands, base=spec.base, orient=orient,
                  max_overhang=profile.max_overhang, near_bed=profile.nozzle_diameter,
                  cut=min(profile.layer_height, profile.min_feature / 2.0),
-                 plinth_height=max(2.0, 10 * profile.layer_height), overlap=profile.min_feature)
+                 plinth_height=_plinth_height(profile), overlap=profile.min_feature)
     # the colours, preview and 3MF are made on a thread of their own, from the whole
     # as soon as it is placed: while its checks run (see _Products)
     spec_hash = hashlib.sha256(spec.source.encode("utf-8")).hexdigest()
@@ -577,6 +610,21 @@ def check_faceting(seg: Segments, chord_error: float) -> None:
                         "more, or thinner strands")
 
 
+def _plinth_height(profile: Profile) -> float:
+    """How thick a plinth's disc is (mm)."""
+    return max(2.0, 10 * profile.layer_height)
+
+
+def _plinth_rise(size: np.ndarray, base: str, orient: bool, profile: Profile) -> float:
+    """How much higher than the figure of ``size`` (3,) mm a plinth would make it
+    where one may be chosen (finish.choose_base: never for a figure lying flat);
+    0 where ``orient`` may stand it otherwise (the fit is tried again then)."""
+    lies_flat = size[2] <= finish.FLAT_HEIGHT * max(size[0], size[1])
+    if orient or base not in ("auto", "plinth") or (base == "auto" and lies_flat):
+        return 0.0
+    return _plinth_height(profile) - profile.min_feature
+
+
 def fit_scale(seg: Segments, poly: Polygons, copies: int, size: float,
               min_radius: float) -> float:
     """The factor that makes the largest dimension ``size`` once radii are thickened.
@@ -658,7 +706,8 @@ def _finish(exact, plan: _Plan, build_volume,
         ops.insert(0, ("trim", trimmed))
     else:
         if plan.orient:
-            solid, orientation = finish.orient(solid, plan.max_overhang, plan.near_bed)
+            solid, orientation = finish.orient(solid, plan.max_overhang, plan.near_bed,
+                                                     build_volume)
         base = finish.choose_base(solid, plan.base, plan.cut)
         solid, ops = finish.apply_base(solid, base, plan.cut, plan.plinth_height, plan.overlap,
                                        build_volume)

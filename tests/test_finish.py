@@ -130,6 +130,49 @@ def test_fit_scales_a_too_big_model_down():
     assert max(b.report["bbox_mm"]) <= 250.0 and max(b.report["bbox_mm"]) > 240.0
 
 
+def standing(arm, base="plinth"):
+    """A stem 170 mm tall with an arm ``arm`` mm long from its top, drawn upright."""
+    return spec.loads('[lsystem]\naxiom = "F-(90)G"\niterations = 0\nangle = 90\nrules = []\n'
+                      f"[turtle]\nstep = 170\nradius = 1\nheading = [0, 0, 1]\nup = [0, 1, 0]\n"
+                      f'[print]\nbase = "{base}"\n'.replace("G", f"F({arm})"))
+
+
+def inside_bed(built, profile, tmp_path):
+    stl = trimesh.load(tmp_path / f"{built.report['name']}.stl")
+    size = stl.bounds[1] - stl.bounds[0]
+    assert stl.is_watertight and stl.body_count == 1
+    return bool(np.all(size <= np.asarray(profile.build_volume)))
+
+
+@pytest.mark.parametrize("arm", [0, 200])
+def test_fit_makes_room_for_the_plinth(tmp_path, arm):
+    # at 300 mm a stem fitted to the bed came out 1.6 mm too tall with its plinth
+    # (a stick 16 mm wide); a 200 mm arm at its top fitted to the bed's width had a
+    # plinth centred under the stem that reached 30 mm past it
+    mini = profiles.load("prusa-mini")
+    s = standing(arm)
+    s = spec.loads(s.source.replace("step = 170", "step = 300")) if arm == 0 else s
+    with pytest.raises(GeometryError, match="larger than the Original Prusa MINI"):
+        pipeline.build(s, mini, None, preview_png=False)
+    b = pipeline.build(s, mini, tmp_path, fit=True, preview_png=False)
+    assert b.report["base"] == "plinth"
+    assert inside_bed(b, mini, tmp_path)
+    assert max(b.report["bbox_mm"]) > 170.0  # fitted, not merely shrunk
+
+
+def test_orient_keeps_the_model_in_the_build_volume(tmp_path):
+    # standing, a 10 mm rod overhangs least (its lower cap, not its underside), but
+    # 240 mm do not stand in the MK4's 220
+    s = flat_spec("F", '[print]\nbase = "none"\n')
+    s = spec.loads(s.source.replace("step = 10", "step = 230").replace("radius = 1", "radius = 5"))
+    b = pipeline.build(s, MK4, tmp_path, orient=True, preview_png=False)
+    assert inside_bed(b, MK4, tmp_path)
+    assert b.report["bbox_mm"][2] < 11.0
+    rod = m3d.Manifold.cylinder(230, 5.0, 5.0, 32).rotate((0.0, 90.0, 0.0))
+    box = finish.orient(rod, 45.0, 0.4)[0].bounding_box()
+    assert box[5] - box[2] > 220.0  # where it need not fit, it stands
+
+
 def test_orient_lays_a_standing_flat_figure_down():
     # The paper's branching drawn in the upright xz-plane overhangs everywhere;
     # lying in the xy-plane it does not.
