@@ -147,6 +147,17 @@ def _stand_for(built: np.ndarray, motion: np.ndarray, sources: Sources, copies: 
     d2, s2 = tree.query(np.hstack([b, a]))
     dist, stands = np.minimum(d1, d2), np.where(d1 <= d2, s1, s2)
     n = len(first)
+    if not plates:
+        # two capsules can lie on the same axis, in two sections or in one (a twig of
+        # one section where a stem of the turned one is): the nearest may be the other
+        other = np.flatnonzero(sources.kept.radius[stands % n] != sources.kept.radius[built])
+        for r in other:
+            for ends in (np.r_[a[r], b[r]], np.r_[b[r], a[r]]):
+                near = np.asarray(tree.query_ball_point(ends, STAND_REACH), dtype=np.int64)
+                same = near[sources.kept.radius[near % n] == sources.kept.radius[built[r]]]
+                if len(same):
+                    stands[r] = same.min()
+                    break
     if len(dist) and (dist.max() > STAND_REACH or (not plates and np.any(
             sources.kept.radius[stands % n] != sources.kept.radius[built]))):
         raise GeometryError("a shared sub-structure was placed where no capsule is (a bug)")

@@ -566,3 +566,19 @@ def test_derivations_with_too_many_placements_are_not_walked(monkeypatch, limit,
     monkeypatch.setattr(instances, "MAX_NODES", limit)
     r, shared = _section(paper_flower(4, 75, 0.4))
     assert (shared is not None) == found
+
+
+def test_a_copy_on_the_axis_of_another_section_s_thinner_twig_names_its_own_capsule():
+    # Turned half round, this plant's first stem lies exactly where a thin twig of the
+    # unturned section lies: the nearest kept capsule to a copy's run was the twig, and
+    # the build stopped with "a shared sub-structure was placed where no capsule is"
+    s = spec.loads('[lsystem]\naxiom = "FA"\niterations = 3\nangle = 18\n'
+                   'rules = ["A -> [\\\\^F]!-[+!F]A", "F -> F[+F]"]\n'
+                   "[turtle]\nstep = 20\nstep_scale = 0.6\nradius = 0.3\nwidth_scale = 0.6\n"
+                   '[symmetry]\ncopies = 6\n[print]\nsize = 150\nbase = "plinth"\n')
+    built = pipeline.build(s, profiles.load("prusa-mk4"), None, preview_png=False)
+    r, mesh = built.report, built.mesh
+    assert r["shared"]["copies"] > 0
+    assert r["watertight"] and r["bodies"] == 1 and r["self_intersecting_faces"] == 0
+    stl = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
+    assert stl.is_watertight and stl.body_count == 1
