@@ -267,18 +267,22 @@ def overlap_counts(seg: Segments, kept: list[np.ndarray], sample: int = OVERLAP_
                    seed: int = 0) -> np.ndarray:
     """(k,) float64: estimated overlapping pairs among each of ``kept`` ((n,) bool each).
 
-    Two capsules count as overlapping where points spaced along their axes (at most
-    the smallest radius apart) are closer than the sum of their radii; a pair that
-    barely overlaps can be missed, as this prices a union and decides nothing about
-    the solid. Above ``sample`` candidate capsules, the neighbours of a fixed random
-    sample of them are counted and scaled up (unbiased: each kept set's pairs are half
-    the sum of its members' degrees); ``seed`` keeps builds reproducible.
+    Two capsules count as overlapping where points spaced along their axes (each
+    axis's at most its own radius apart) are closer than the sum of their radii; a
+    pair that barely overlaps can be missed, as this prices a union and decides
+    nothing about the solid. Above ``sample`` candidate capsules, the neighbours of a
+    fixed random sample of them are counted and scaled up (unbiased: each kept set's
+    pairs are half the sum of its members' degrees); ``seed`` keeps builds
+    reproducible.
     """
     cand = np.flatnonzero(np.logical_or.reduce(kept))
     if len(cand) < 2:
         return np.zeros(len(kept))
     r = seg.radius
-    owner, points, _ = _axis_points(seg, cand)
+    # spaced by the thinnest radius, the points of a fat trunk among thin twigs were
+    # 20 times too many, and their pairs within a trunk's reach took 10 s (a random
+    # plant of radii 0.2 to 4.5 mm; of one radius, the points are as they were)
+    owner, points, _ = _axis_points(seg, cand, r[cand])
     chosen = cand
     if len(cand) > sample:
         chosen = np.sort(np.random.default_rng(seed).choice(cand, sample, replace=False))
@@ -404,15 +408,16 @@ def _distinct(keys: np.ndarray) -> np.ndarray:
     return keys[np.concatenate([[True], keys[1:] != keys[:-1]])] if len(keys) else keys
 
 
-def _axis_points(seg: Segments, idx: np.ndarray, spacing: float | None = None
+def _axis_points(seg: Segments, idx: np.ndarray,
+                 spacing: float | np.ndarray | None = None
                  ) -> tuple[np.ndarray, np.ndarray, float]:
-    """Points along the axes of segments ``idx``, at most ``spacing`` (default: their
-    smallest radius) apart, both ends included: (p,) int64 owning segment, (p, 3)
-    float64 points, the spacing."""
+    """Points along the axes of segments ``idx``, at most ``spacing`` (one for all, or
+    (k,) one per segment; default: their smallest radius) apart, both ends included:
+    (p,) int64 owning segment, (p, 3) float64 points, the widest spacing."""
     d = seg.end[idx] - seg.start[idx]
     if spacing is None:
         spacing = float(seg.radius[idx].min())
-    spacing = max(spacing, 1e-6)
+    spacing = np.maximum(spacing, 1e-6)
     length = np.linalg.norm(d, axis=1)
     counts = np.minimum(np.ceil(length / spacing).astype(np.int64) + 1, 100_000)
     local = np.repeat(np.arange(len(idx)), counts)
@@ -420,7 +425,8 @@ def _axis_points(seg: Segments, idx: np.ndarray, spacing: float | None = None
     frac = step / np.maximum(counts[local] - 1, 1)
     # the points of an axis too long for 100,000 of them lie further apart
     widest = float((length / np.maximum(counts - 1, 1)).max()) if len(idx) else 0.0
-    return idx[local], seg.start[idx][local] + d[local] * frac[:, None], max(spacing, widest)
+    return (idx[local], seg.start[idx][local] + d[local] * frac[:, None],
+            max(float(np.max(spacing)) if np.size(spacing) else 0.0, widest))
 
 
 def _classes(radius: np.ndarray) -> np.ndarray:

@@ -230,6 +230,25 @@ def test_overlap_count_is_close_to_the_exact_count(halves, monkeypatch):
     assert np.all(np.abs(sampled - exact) <= 0.1 * exact)
 
 
+def test_overlap_count_is_close_to_the_exact_count_with_radii_far_apart():
+    # each axis is sampled at its own radius: trunks 4.5 mm thick among 0.2 mm twigs
+    # (sampled at the twigs' radius, such a plant's count took 10 s of its build)
+    rng = np.random.default_rng(2)
+    n = 2000
+    a = rng.uniform(0.0, 40.0, (n, 3))
+    radius = rng.choice([0.2, 0.2, 0.2, 4.5], n)
+    seg = Segments(a, a + rng.normal(0.0, 3.0, (n, 3)), radius, np.zeros(n, np.int64),
+                   np.zeros(n, np.int64))
+    kept = [np.ones(n, dtype=bool), rng.random(n) < 0.5]
+    i, j = np.triu_indices(n, 1)
+    hit = segment_distances(seg.start[i], seg.end[i], seg.start[j], seg.end[j]) < (
+        radius[i] + radius[j])
+    exact = np.array([np.count_nonzero(hit & k[i] & k[j]) for k in kept])
+    full = reduce.overlap_counts(seg, kept, sample=10**9)
+    assert exact[1] > 5000
+    assert np.all(full <= exact) and np.all(full >= 0.98 * exact)
+
+
 def test_overlap_counts_queried_in_halves_on_two_threads_are_the_same(monkeypatch):
     # mixed radii: every pair of radius classes is queried, each half on a thread
     rng = np.random.default_rng(4)
