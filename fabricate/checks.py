@@ -279,8 +279,10 @@ def topology(mesh: Mesh) -> Topology:
                     np.unique(np.concatenate(bad)))
 
 
-# Below this many faces one pymeshlab call is as fast as splitting the work.
-PARALLEL_FACES = 100_000
+# Below this many faces one pymeshlab call is as fast as splitting the work (at 100,000,
+# builds of 57,000-93,000 faces took 10-11 % longer: ABOP 1.24f, 2.6, a random plant
+# whose star joints made 5 s of tests; fuzz builds of a few hundred faces test in one).
+PARALLEL_FACES = 20_000
 # ... and the faces are split into this many boxes per worker: pymeshlab's test is
 # faster on smaller meshes, and on compact boxes more than on slabs (flower n = 7,
 # 2 workers: 8 slabs across x 4.4 s; boxes 8 3.8 s, 16 3.5 s, 32 3.6 s; n = 5 1.2
