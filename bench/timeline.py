@@ -2,7 +2,7 @@
 
 Not part of the test suite. Run:
 
-    python3 bench/timeline.py SPEC [-n N] [-p prusa-mk4] [--wrap module.function ...]
+    python3 bench/timeline.py SPEC [-n N] [-p prusa-mk4] [--fit] [--wrap module.function ...]
 
 Builds SPEC in this process (``pipeline.build``, the files written to a temporary
 folder) with the functions named below timed at every call: the thread it ran on,
@@ -115,6 +115,7 @@ def main() -> None:
     ap.add_argument("spec", type=Path)
     ap.add_argument("--iterations", "-n", type=int, default=None)
     ap.add_argument("--printer", "-p", default="prusa-mk4")
+    ap.add_argument("--fit", action="store_true", help="as `fabricate build --fit`")
     ap.add_argument("--wrap", nargs="*", default=[], help="more module.function to time")
     args = ap.parse_args()
     for name in STEPS + args.wrap:
@@ -127,7 +128,7 @@ def main() -> None:
                                stdout=subprocess.PIPE, text=True)
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter() - T0
-        built = pipeline.build(spec, profiles.load(args.printer), Path(out))
+        built = pipeline.build(spec, profiles.load(args.printer), Path(out), fit=args.fit)
         end = time.perf_counter() - T0
     sampler.terminate()
     lines = sampler.communicate()[0]

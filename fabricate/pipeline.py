@@ -247,7 +247,8 @@ def _build(spec: Spec, profile: Profile, out_dir: Path | None, progress: Progres
     plan = _Plan(islands=spec.islands, base=spec.base, orient=orient,
                  max_overhang=profile.max_overhang, near_bed=profile.nozzle_diameter,
                  cut=min(profile.layer_height, profile.min_feature / 2.0),
-                 plinth_height=_plinth_height(profile), overlap=profile.min_feature)
+                 plinth_height=_plinth_height(profile), overlap=profile.min_feature,
+                 printer=profile.name)
     # the colours, preview and 3MF are made on a thread of their own, from the whole
     # as soon as it is placed: while its checks run (see _Products)
     spec_hash = hashlib.sha256(spec.source.encode("utf-8")).hexdigest()
@@ -691,6 +692,7 @@ class _Plan:
     cut: float
     plinth_height: float
     overlap: float
+    printer: str  # its name, for the message of a model too large
 
 
 def _finish(exact, plan: _Plan, build_volume,
@@ -893,6 +895,10 @@ def _whole(section: Callable[[], Any], copies: int, plan: _Plan, tol: Tolerances
             return placed
     solid, info = _finish(union.around(section(), copies), plan, tol.build_volume,
                           trimmed=cut)
+    # before the checks: a model too large is built again smaller, or refused, and
+    # its checks were in vain (a plant on its plinth, refitted: 17 s of them)
+    box = np.asarray(solid.bounding_box(), dtype=np.float64)
+    finish.check_fits(box[3:] - box[:3], tol.build_volume, plan.printer)
     # the needles rounding leaves go before the checks: measured, they were most of
     # what the builds without symmetry mended (see mesh.collapse_short)
     mesh = from_manifold(solid, sources, copies, finish.motion(info["ops"]),

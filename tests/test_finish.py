@@ -10,7 +10,7 @@ import pytest
 import trimesh
 from typer.testing import CliRunner
 
-from fabricate import finish, pipeline, profiles, spec, turtle
+from fabricate import checks, finish, pipeline, profiles, spec, turtle
 from fabricate.cli import app
 from fabricate.errors import GeometryError
 
@@ -158,6 +158,16 @@ def test_fit_makes_room_for_the_plinth(tmp_path, arm):
     assert b.report["base"] == "plinth"
     assert inside_bed(b, mini, tmp_path)
     assert max(b.report["bbox_mm"]) > 170.0  # fitted, not merely shrunk
+
+
+def test_a_model_too_large_once_finished_is_refused_before_it_is_checked(monkeypatch):
+    # the figure fits the bed, its plinth reaches 27 mm past it: its checks would be
+    # in vain, as it is refused (or with --fit built again smaller)
+    measured = []
+    monkeypatch.setattr(checks, "measure", lambda *a, **k: measured.append(1))
+    with pytest.raises(GeometryError, match=r"is 18\d\.\d × .* larger than the Original Prusa MINI"):
+        pipeline.build(standing(160), profiles.load("prusa-mini"), None, preview_png=False)
+    assert measured == []
 
 
 def test_orient_keeps_the_model_in_the_build_volume(tmp_path):

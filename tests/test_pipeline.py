@@ -239,7 +239,8 @@ def test_sections_are_cut_only_where_the_base_is_known_flat():
     flat = np.asarray(m3d.Manifold.cube((10.0, 10.0, 1.0)).bounding_box())
     tall = np.asarray(m3d.Manifold.cube((10.0, 10.0, 8.0)).bounding_box())
     plan = pipeline._Plan(islands="error", base="auto", orient=False, max_overhang=45.0,
-                          near_bed=0.4, cut=0.2, plinth_height=2.0, overlap=0.45)
+                          near_bed=0.4, cut=0.2, plinth_height=2.0, overlap=0.45,
+                          printer="Original Prusa MK4")
     assert pipeline._section_trim(flat, plan) == pytest.approx(0.2)
     assert pipeline._section_trim(tall, plan) is None  # auto might choose a plinth
     for other in ({"orient": True}, {"base": "plinth"}, {"base": "none"}):
