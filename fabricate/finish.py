@@ -41,7 +41,8 @@ def check_fits(size: np.ndarray, build_volume: tuple[float, float, float], print
         raise TooLarge(
             f"the model is {size[0]:.1f} × {size[1]:.1f} × {size[2]:.1f} mm, larger than the "
             f"{printer} build volume {bv[0]:g} × {bv[1]:g} × {bv[2]:g} mm; make it smaller "
-            f"(a largest dimension of at most {fit:.1f} mm fits, e.g. a smaller turtle.step, or build with --fit)", np.array(size, dtype=np.float64))
+            f"(a largest dimension of at most {fit:.1f} mm fits, e.g. a smaller turtle.step, "
+            "or build with --fit)", np.array(size, dtype=np.float64))
 
 
 def fill_voids(solid: m3d.Manifold) -> m3d.Manifold:

@@ -709,7 +709,7 @@ def _finish(exact, plan: _Plan, build_volume,
     else:
         if plan.orient:
             solid, orientation = finish.orient(solid, plan.max_overhang, plan.near_bed,
-                                                     build_volume)
+                                               build_volume)
         base = finish.choose_base(solid, plan.base, plan.cut)
         solid, ops = finish.apply_base(solid, base, plan.cut, plan.plinth_height, plan.overlap,
                                        build_volume)

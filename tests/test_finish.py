@@ -165,7 +165,8 @@ def test_a_model_too_large_once_finished_is_refused_before_it_is_checked(monkeyp
     # in vain, as it is refused (or with --fit built again smaller)
     measured = []
     monkeypatch.setattr(checks, "measure", lambda *a, **k: measured.append(1))
-    with pytest.raises(GeometryError, match=r"is 18\d\.\d × .* larger than the Original Prusa MINI"):
+    too_wide = r"is 18\d\.\d × .* larger than the Original Prusa MINI"
+    with pytest.raises(GeometryError, match=too_wide):
         pipeline.build(standing(160), profiles.load("prusa-mini"), None, preview_png=False)
     assert measured == []
 
