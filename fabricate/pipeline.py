@@ -783,7 +783,13 @@ def _solidify_verified(seg: Segments, facets: np.ndarray, poly: Polygons, copies
         sources = Sources(id_to_source) if shared is None else Sources(
             id_to_source, seg,
             _anchors(poly, plate_owner) if shared.plates and len(plate_owner) else None)
-        exact, cut = _section(parts, plate_parts, shared, copies, plan, plate_keys)
+        # capsules on the axis the copies turn about are the same round capsule in
+        # every copy: unioned once beside the turned copies, not turned with them
+        # (six turned polygons of one trunk on the axis met face on face and folded in
+        # every union attempt of a six-fold plant on the resin profile; unioned once it
+        # came out clean at once in three of three rolls)
+        once = _on_axis(seg, copies, shared, len(poly))[built]
+        exact, axis, cut = _section(parts, plate_parts, shared, copies, plan, plate_keys, once)
         # The section is not checked on its own before it is placed: since slivers
         # are collapsed (as the unions make them) it came out clean in every symmetric
         # build measured (the flower n = 3..5 at radius 0.4 and 0.8 mm and
@@ -794,9 +800,10 @@ def _solidify_verified(seg: Segments, facets: np.ndarray, poly: Polygons, copies
         # the whole is checked (about 450 bytes a triangle; flower n = 7 160 MB). A
         # fallback or a re-roll makes it again.
         section = _Once(exact, lambda: _section(parts, plate_parts, shared, copies, plan,
-                                                plate_keys)[0])
+                                                plate_keys, once)[0])
         del exact
-        info, mesh, v = _whole(section, copies, plan, tol, sources, cut, rho, on_whole)
+        info, mesh, v = _whole(section, copies, plan, tol, sources, cut, rho, on_whole, axis)
+        del axis
         if v.ok:
             # for materials.regions, which runs (multi-material) only unshared,
             # where these are every capsule
@@ -846,15 +853,21 @@ class _Once:
 
 
 def _section(parts: list, plate_parts: list, shared: instances.Shared | None, copies: int,
-             plan: _Plan, plate_keys: np.ndarray | None = None) -> tuple[Any, float | None]:
+             plan: _Plan, plate_keys: np.ndarray | None = None, once: np.ndarray | None = None
+             ) -> tuple[Any, Any, float | None]:
     """The union of one section (of ``parts`` and ``plate_parts``, or of the shared
     sub-structures; ``plate_keys`` (q,) int64 name the plates as the plan's items do,
-    where it holds them) and the height it was cut flat at (:func:`_section_trim`), or
-    None. With symmetry it is cut where its base will be, its slivers collapsed as
-    its unions made them (solids.capsules' tolerance); without, only where
-    sub-structures are shared (the whole is cut in _finish
-    otherwise, and its slivers collapsed as it is meshed)."""
+    where it holds them), the union of the parts ``once`` ((p,) bool) marks, left out
+    of it (:func:`_on_axis`; None where there are none), and the height both were cut
+    flat at (:func:`_section_trim`), or None. With symmetry they are cut where the
+    base will be, their slivers collapsed as their unions made them (solids.capsules'
+    tolerance); without, only where sub-structures are shared (the whole is cut in
+    _finish otherwise, and its slivers collapsed as it is meshed)."""
     cut = None
+    alone = [p for p, o in zip(parts, once) if o] if once is not None else []
+    if alone:
+        parts = [p for p, o in zip(parts, once) if not o]
+    axis = union.section(alone) if alone else None
     if shared is None:
         exact = union.section(parts + plate_parts)
     else:
@@ -862,7 +875,8 @@ def _section(parts: list, plate_parts: list, shared: instances.Shared | None, co
         # the flower's section so cut left 6 defects to mend (n = 5: 3.35 -> 4.23 s,
         # 5 rounds), and the runs of the cut faces, turned with the copies, would
         # name other sections than their own
-        table = dict(zip(shared.build.tolist(), parts))
+        built = shared.build if once is None else shared.build[~once]
+        table = dict(zip(built.tolist(), parts))
         extra = plate_parts
         if shared.plates:
             table.update(zip(plate_keys.tolist(), plate_parts))
@@ -872,28 +886,63 @@ def _section(parts: list, plate_parts: list, shared: instances.Shared | None, co
     if copies > 1:
         # a flat base is cut here, before the checks: the section checked is the
         # one placed, and one sliver collapse serves the union and the cut
-        cut = _section_trim(exact.bounding_box(), plan)
+        box = np.asarray(exact.bounding_box(), dtype=np.float64)
+        if axis is not None:
+            other = np.asarray(axis.bounding_box(), dtype=np.float64)
+            box = np.r_[np.minimum(box[:3], other[:3]), np.maximum(box[3:], other[3:])]
+        cut = _section_trim(box, plan)
         if cut is not None:
             exact = exact.trim_by_plane((0.0, 0.0, 1.0), cut)
-    return exact, cut
+            axis = axis.trim_by_plane((0.0, 0.0, 1.0), cut) if axis is not None else None
+    return exact, axis, cut
+
+
+# How far (mm) from the axis the copies turn about a capsule's end points may lie for
+# it to lie on the axis.
+AXIS_EPS = 1e-9
+
+
+def _on_axis(seg: Segments, copies: int, shared: instances.Shared | None,
+             polygons: int) -> np.ndarray:
+    """(n,) bool: the kept capsules on the z axis the copies turn about, which every
+    copy holds as the same round capsule (see _section): where there are copies, and
+    of a shared plan only those its section holds as they are (not in a shared solid);
+    none where they are all the section holds."""
+    on = np.zeros(len(seg), dtype=bool)
+    if copies < 2 or not len(seg):
+        return on
+    on = (np.abs(seg.start[:, :2]).max(axis=1) <= AXIS_EPS) & (
+        np.abs(seg.end[:, :2]).max(axis=1) <= AXIS_EPS)
+    if shared is not None:
+        inner = {it.index for items in shared.groups for it in items if it.group < 0}
+        alone = [it.index for it in shared.root
+                 if it.group < 0 and it.index < len(seg) and it.index not in inner]
+        held = np.zeros(len(seg), dtype=bool)
+        held[alone] = True
+        on &= held
+    if polygons == 0 and on.all():
+        on[:] = False
+    return on
 
 
 def _whole(section: Callable[[], Any], copies: int, plan: _Plan, tol: Tolerances,
            sources: Sources, cut: float | None = None,
-           core_radius: float = 0.0, ahead: Callable[[Mesh | None], None] | None = None):
+           core_radius: float = 0.0, ahead: Callable[[Mesh | None], None] | None = None,
+           axis: Any = None):
     """Rotate the ``section()`` into place, finish, and verify the mesh as written,
     mending what rounding left in place. ``cut``: the height the section was cut
     flat at (:func:`_section_trim`), or None. Returns (info, mesh, verification); the
     manifold is freed before the checks (manifold3d holds about 450 bytes per triangle).
     With ``core_radius`` (union.core_radius; 0 where the finish needs the whole solid)
     only the copies' core is unioned and the rest placed (:func:`_placed`), where the
-    base is known without the whole.
+    base is known without the whole. ``axis``: the capsules on the axis, unioned once
+    beside the copies (see :func:`_section`), or None.
     """
     if core_radius > 0 and (cut is not None or plan.base == "none"):
-        placed = _placed(section(), copies, core_radius, cut, tol, sources, ahead)
+        placed = _placed(section(), copies, core_radius, cut, tol, sources, ahead, axis)
         if placed is not None:
             return placed
-    solid, info = _finish(union.around(section(), copies), plan, tol.build_volume,
+    solid, info = _finish(union.around(section(), copies, axis), plan, tol.build_volume,
                           trimmed=cut)
     # before the checks: a model too large is built again smaller, or refused, and
     # its checks were in vain (a plant on its plinth, refitted: 17 s of them)
@@ -912,12 +961,14 @@ def _whole(section: Callable[[], Any], copies: int, plan: _Plan, tol: Tolerances
 
 
 def _placed(one, copies: int, radius: float, cut: float | None, tol: Tolerances,
-            sources: Sources, ahead: Callable[[Mesh | None], None] | None = None):
+            sources: Sources, ahead: Callable[[Mesh | None], None] | None = None,
+            axis: Any = None):
     """:func:`_whole` for copies that meet only within ``radius`` of the axis: their
-    core unioned, their outer parts placed against it (union.core, mesh.from_pieces),
-    lifted onto the bed and centred as :func:`_finish` would. None unless the mesh
-    verifies as one clean body: the whole's union then decides (islands, defects)."""
-    core, outer, cut_id = union.core(one, copies, radius)
+    core unioned (with ``axis``, see :func:`_whole`), their outer parts placed against
+    it (union.core, mesh.from_pieces), lifted onto the bed and centred as
+    :func:`_finish` would. None unless the mesh verifies as one clean body: the
+    whole's union then decides (islands, defects)."""
+    core, outer, cut_id = union.core(one, copies, radius, axis)
     del one  # the caller keeps no other reference: freed before the checks
     moves: list[tuple] = [("trim", cut)] if cut is not None else []
 

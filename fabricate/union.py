@@ -167,11 +167,16 @@ def turns(copies: int) -> np.ndarray:
     return out
 
 
-def around(one: m3d.Manifold, copies: int) -> m3d.Manifold:
-    """Union ``one`` section with its rotations about +z (see :func:`solidify`)."""
+def around(one: m3d.Manifold, copies: int, once: m3d.Manifold | None = None
+           ) -> m3d.Manifold:
+    """Union ``one`` section with its rotations about +z (see :func:`solidify`), and
+    ``once`` as it is: the parts on the axis, the same round capsules in every copy."""
     whole = one
     if copies > 1:
-        whole = m3d.Manifold.batch_boolean(list(turned(one, copies)), m3d.OpType.Add)
+        whole = m3d.Manifold.batch_boolean(
+            list(turned(one, copies)) + ([once] if once is not None else []), m3d.OpType.Add)
+    elif once is not None:
+        whole = one + once
     if whole.status() != m3d.Error.NoError:
         raise GeometryError(f"the union failed: manifold3d status {whole.status().name}")
     if whole.is_empty():
@@ -259,13 +264,14 @@ def cut_radius(radius: float, copies: int) -> float:
     return float(radius / np.cos(np.pi / (CUT_SIDES_PER_COPY * copies)))
 
 
-def core(one: m3d.Manifold, copies: int, radius: float
+def core(one: m3d.Manifold, copies: int, radius: float, once: m3d.Manifold | None = None
          ) -> tuple[m3d.Manifold, m3d.Manifold, int]:
     """``one`` section split by a cylinder about z that holds the disc of ``radius``
-    (:func:`core_radius`): the union of its rotated copies inside, the section
-    outside, and the cylinder's original ID, which the cut faces of both carry.
-    Outside the cylinder the copies meet nothing but their own core, so the whole is
-    the core with each copy's outer part placed against it (mesh.from_pieces).
+    (:func:`core_radius`): the union of its rotated copies inside (and of ``once``,
+    see :func:`around`), the section outside, and the cylinder's original ID, which
+    the cut faces of both carry. Outside the cylinder the copies meet nothing but
+    their own core, so the whole is the core with each copy's outer part placed
+    against it (mesh.from_pieces).
     """
     box = np.asarray(one.bounding_box(), dtype=np.float64)
     r = cut_radius(radius, copies)
@@ -275,4 +281,4 @@ def core(one: m3d.Manifold, copies: int, radius: float
     inside, outside = one.split(cutter)
     if outside.status() != m3d.Error.NoError:
         raise GeometryError(f"the union failed: manifold3d status {outside.status().name}")
-    return around(inside, copies), outside, int(cutter.original_id())
+    return around(inside, copies, once), outside, int(cutter.original_id())

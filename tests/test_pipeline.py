@@ -324,3 +324,20 @@ def test_a_symmetric_flower_that_had_folds_to_mend_comes_out_clean_at_once():
     built = pipeline.build(s, profiles.with_tolerance(MK4, 0.1), None, preview_png=False)
     assert built.report["union_attempts"] == 1 and built.report["defects_mended"] == 0
     assert built.report["self_intersecting_faces"] == 0 and built.report["triangles"] > 400_000
+
+
+@pytest.mark.parametrize("printer, attempts", [("prusa-mk4", 1), ("elegoo-saturn4-ultra", 2)])
+def test_a_trunk_on_the_symmetry_axis_is_unioned_once(printer, attempts):
+    # six turned polygons of one trunk on the axis, and the caps on it, met face on
+    # face: on the resin profile every union attempt folded, on prusa-mk4 the third
+    # came out clean (a random plant of bench/sweep.py, p086)
+    s = spec.loads('[lsystem]\naxiom = "FA"\niterations = 3\nangle = 90\n'
+                   'rules = ["A -> FAFA\\\\[^F+]", "F -> F"]\n'
+                   "[turtle]\nstep = 10\nstep_scale = 0.5\nradius = 1.0\nwidth_scale = 0.6\n"
+                   '[symmetry]\ncopies = 6\n[print]\nsize = 60\nbase = "auto"\n')
+    built = pipeline.build(s, profiles.load(printer), None, preview_png=False)
+    r = built.report
+    assert r["watertight"] and r["bodies"] == 1 and r["self_intersecting_faces"] == 0
+    assert r["union_attempts"] <= attempts
+    mesh = trimesh.Trimesh(built.mesh.vertices, built.mesh.faces, process=False)
+    assert mesh.is_watertight and mesh.is_winding_consistent and mesh.body_count == 1
