@@ -126,13 +126,18 @@ def rotation_matrix(rx: float, ry: float) -> np.ndarray:
 FLAT_HEIGHT = 0.25
 
 
+def lies_flat(size: np.ndarray) -> bool:
+    """Whether a model of ``size`` (3,) mm lies flat: ``auto`` gives it a flat base."""
+    return bool(size[2] <= FLAT_HEIGHT * max(size[0], size[1]))
+
+
 def choose_base(solid: m3d.Manifold, base: str, cut: float) -> str:
     """Resolve ``auto``: flat for flat-lying models or ones that stand firmly once cut, else plinth."""
     if base != "auto":
         return base
     box = np.asarray(solid.bounding_box(), dtype=np.float64)
     size = box[3:] - box[:3]
-    if size[2] <= FLAT_HEIGHT * max(size[0], size[1]):
+    if lies_flat(size):
         return "flat"
     cut_face = solid.slice(box[2] + cut).area()
     footprint = size[0] * size[1]

@@ -620,8 +620,8 @@ def _plinth_rise(size: np.ndarray, base: str, orient: bool, profile: Profile) ->
     """How much higher than the figure of ``size`` (3,) mm a plinth would make it
     where one may be chosen (finish.choose_base: never for a figure lying flat);
     0 where ``orient`` may stand it otherwise (the fit is tried again then)."""
-    lies_flat = size[2] <= finish.FLAT_HEIGHT * max(size[0], size[1])
-    if orient or base not in ("auto", "plinth") or (base == "auto" and lies_flat):
+    if orient or base not in ("auto", "plinth") or (
+            base == "auto" and finish.lies_flat(size)):
         return 0.0
     return _plinth_height(profile) - profile.min_feature
 
@@ -1092,7 +1092,7 @@ def _section_trim(box: np.ndarray, plan: _Plan) -> float | None:
         return None
     box = np.asarray(box, dtype=np.float64)
     size = box[3:] - box[:3]
-    if plan.base == "auto" and not size[2] <= 0.25 * max(size[0], size[1]):
+    if plan.base == "auto" and not finish.lies_flat(size):
         return None
     return float(box[2] + plan.cut)
 

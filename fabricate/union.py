@@ -170,13 +170,11 @@ def turns(copies: int) -> np.ndarray:
 def around(one: m3d.Manifold, copies: int, once: m3d.Manifold | None = None
            ) -> m3d.Manifold:
     """Union ``one`` section with its rotations about +z (see :func:`solidify`), and
-    ``once`` as it is: the parts on the axis, the same round capsules in every copy."""
+    (where there are copies) ``once`` as it is: the parts on the axis, the same round capsules in every copy."""
     whole = one
     if copies > 1:
         whole = m3d.Manifold.batch_boolean(
             list(turned(one, copies)) + ([once] if once is not None else []), m3d.OpType.Add)
-    elif once is not None:
-        whole = one + once
     if whole.status() != m3d.Error.NoError:
         raise GeometryError(f"the union failed: manifold3d status {whole.status().name}")
     if whole.is_empty():
