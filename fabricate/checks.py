@@ -72,7 +72,8 @@ class Verification:
             out.append(f"{self.flipped_edges} edges where the two faces disagree on orientation")
         if self.self_intersecting_faces:
             out.append(f"{self.self_intersecting_faces} self-intersecting faces")
-        if not self.volume_mm3 > 0:
+        # an open mesh's volume is not measured (nan): its edges above say why
+        if self.volume_mm3 <= 0:
             out.append(f"volume {self.volume_mm3:.6g} mm³ is not positive")
         if self.bodies != 1:
             out.append(f"{self.bodies} separate bodies instead of one")

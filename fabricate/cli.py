@@ -31,6 +31,28 @@ def _fail(exc: FabricateError) -> None:
     raise typer.Exit(exc.exit_code)
 
 
+def _writable(path: Path, option: str) -> None:
+    """Make the folder of the file ``option`` names, before the work that fills it, or
+    fail with one line."""
+    if path.is_dir():
+        raise FabricateError(f"{option}: {path} is a folder; give a file's name")
+    above = next(p for p in path.absolute().parents if p.exists())
+    if not above.is_dir():
+        raise FabricateError(f"{option}: {above} is a file, not a folder")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise FabricateError(f"{option}: cannot create folder {path.parent} "
+                             f"({exc.strerror})") from None
+
+
+def _write(path: Path, data: bytes, option: str) -> None:
+    try:
+        export.atomic_write(path, data)
+    except OSError as exc:
+        raise FabricateError(f"{option}: cannot write {path} ({exc.strerror})") from None
+
+
 class _Progress:
     """One line per stage: live on a terminal, plain lines otherwise."""
 
@@ -38,7 +60,10 @@ class _Progress:
         self.tty = sys.stderr.isatty()
 
     def __call__(self, stage: str, state: str, seconds: float) -> None:
-        if state == "start":
+        if state == "again":
+            sys.stderr.write(f"  the finished model overshot the build volume (its base or "
+                             f"orientation): building again at {seconds:.3f}× that scale\n")
+        elif state == "start":
             if self.tty:
                 sys.stderr.write(f"  {stage:<8} …\r")
                 sys.stderr.flush()
@@ -167,18 +192,22 @@ def preview_cmd(
 ) -> None:
     """Render just the preview picture of a spec or of an existing mesh."""
     try:
+        if out is not None and out.suffix.lower() != ".png":
+            raise FabricateError(f"--out: {out} does not end in .png; the preview is a PNG "
+                                 "picture")
         if source.suffix.lower() in (".stl", ".3mf"):
+            target = out or source.with_suffix(".png")
+            _writable(target, "--out")
             mesh = vet.load_mesh(source)
             rgb = np.tile(np.array([[46, 139, 61]], dtype=np.uint8), (len(mesh.faces), 1))
             png = preview.render(mesh, rgb)
-            target = out or source.with_suffix(".png")
         else:
             s = _with_iterations(spec_mod.load(source), iterations)
-            built = pipeline.build(s, profiles.load(printer), None, preview_png=True)
-            png = built.preview
+            prof = profiles.load(printer)
             target = out or Path("out") / f"{s.name}.png"
-        target.parent.mkdir(parents=True, exist_ok=True)
-        export.atomic_write(target, png)
+            _writable(target, "--out")
+            png = pipeline.build(s, prof, None, preview_png=True).preview
+        _write(target, png, "--out")
     except FabricateError as exc:
         _fail(exc)
     typer.echo(f"wrote {target}")
@@ -196,9 +225,11 @@ def check_mesh(
     """
     try:
         prof = profiles.load(printer)
+        if json_out is not None:
+            _writable(json_out, "--json")
         report, problems = vet.check(vet.load_mesh(mesh), prof)
         if json_out is not None:
-            export.atomic_write(json_out, report_mod.to_json(report))
+            _write(json_out, report_mod.to_json(report), "--json")
     except FabricateError as exc:
         _fail(exc)
     typer.echo(f"{mesh} for {prof.name}:")

@@ -55,7 +55,9 @@ MEND_RADII = (0.0, 0.02, 0.0, 0.08)
 # the layers then still gets two perimeters.
 PLATE_FEATURES = 2.0
 
-Progress = Callable[[str, str, float], None]  # (stage, "start" | "done", seconds)
+# (stage, "start" | "done", seconds), or ("fit", "again", the scale of the next build
+# relative to the one just thrown away)
+Progress = Callable[[str, str, float], None]
 
 
 @dataclass(frozen=True)
@@ -166,7 +168,10 @@ def build(spec: Spec, profile: Profile, out_dir: Path | None,
             # figure, an orientation that stood it up. The base does not scale with
             # the figure, so the overshoot is removed in one step or two.
             room = np.asarray(profile.build_volume, dtype=np.float64) - FIT_SPARE
-            shrink *= float(np.min(room / np.maximum(e.size, 1e-12)))
+            again = float(np.min(room / np.maximum(e.size, 1e-12)))
+            shrink *= again
+            if progress:  # the stages run again: say why
+                progress("fit", "again", again)
     raise AssertionError("unreachable")
 
 

@@ -137,6 +137,10 @@ def _validate(data: dict[str, Any], path: Path) -> Profile:
         max_overhang=number("max_overhang"), density=number("density"), filaments=filaments,
         filament_diameter=number("filament_diameter") if "filament_diameter" in data else None,
     )
+    if profile.technology == "fdm" and profile.layer_height > profile.nozzle_diameter:
+        raise ProfileError(f"{where}: layer_height {profile.layer_height:g} mm is more than "
+                           f"nozzle_diameter {profile.nozzle_diameter:g} mm; a nozzle lays "
+                           "layers at most as high as it is wide (about 0.75 of it)")
     _check_tolerance(profile, profile.tolerance, f"{where}: tolerance")
     return profile
 

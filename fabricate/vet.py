@@ -16,14 +16,21 @@ from .profiles import Profile
 def load_mesh(path: Path) -> Mesh:
     """Read an STL or 3MF as a reader sees it: float32 positions, equal positions welded."""
     path = Path(path)
+    if path.is_dir():
+        raise FabricateError(f"{path}: is a folder; give the path of an .stl or .3mf file")
     if not path.is_file():
         raise FabricateError(f"{path}: no such mesh file")
     suffix = path.suffix.lower()
+    if path.stat().st_size == 0:
+        raise FabricateError(f"{path}: the file is empty")
     try:
         if suffix == ".stl":
             import trimesh  # only here: importing it (networkx and all) took 0.2 s of every build
 
             tm = trimesh.load(path, file_type="stl", process=False)
+            if not hasattr(tm, "faces"):  # a Scene: neither binary nor ASCII STL it can read
+                raise FabricateError(f"{path}: holds no triangles readable as STL (a binary "
+                                     "STL cut short, or not an STL file)")
             verts, faces = np.asarray(tm.vertices), np.asarray(tm.faces)
         elif suffix == ".3mf":
             verts, faces = _read_3mf(path)

@@ -135,3 +135,20 @@ def test_bad_tolerance_is_one_line_and_writes_nothing(tmp_path):
         "error: --tolerance: 0.3 mm is outside 0.005 to 0.225 mm (half the minimum feature of "
         "Original Prusa MK4); choose a tolerance in that range"]
     assert not (tmp_path / "out").exists()
+
+
+def test_a_fit_built_again_says_why(tmp_path):
+    # a stem fitted to the MINI by its figure, whose plinth then reached 30 mm past the
+    # bed under its 200 mm arm: built again, and the second set of stage lines explained
+    p = tmp_path / "arm.toml"
+    p.write_text('name = "arm"\n[lsystem]\naxiom = "F-(90)F(200)"\niterations = 0\n'
+                 'angle = 90\nrules = []\n[turtle]\nstep = 170\nradius = 1\n'
+                 'heading = [0, 0, 1]\nup = [0, 1, 0]\n[print]\nbase = "plinth"\n')
+    r = run("build", p, "--printer", "prusa-mini", "--fit", "--out", tmp_path / "out")
+    assert r.returncode == 0, r.stderr
+    again = [line for line in r.stderr.splitlines() if "overshot" in line]
+    assert len(again) == 1
+    assert again[0].startswith("  the finished model overshot the build volume (its base or "
+                               "orientation): building again at 0.")
+    words = [line.split()[0] for line in r.stderr.splitlines()]
+    assert words.count("rewrite") == 2 and words.count("union") == 1  # refused in the union

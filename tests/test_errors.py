@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+import trimesh
 from typer.testing import CliRunner
 
 from fabricate.cli import app
@@ -88,3 +89,44 @@ def test_catalogue(tmp_path, spec_text, raw, name, args, code, match):
     assert "Traceback" not in result.output
     out = tmp_path / "out"
     assert not out.exists() or not any(out.iterdir())  # nothing half-written
+
+
+# `fabricate check` given a file it cannot read as a mesh
+@pytest.mark.parametrize("content, message", [
+    (None, "is a folder; give the path of an .stl or .3mf file"),
+    (b"", "the file is empty"),
+    (b"hello\n", "holds no triangles readable as STL (a binary STL cut short, or not an "
+                 "STL file)"),
+    (b"solid x\nendsolid x\n", "holds no triangles readable as STL"),
+    ("cut", "holds no triangles readable as STL (a binary STL cut short")])
+def test_check_of_a_file_that_is_no_mesh_is_one_line(tmp_path, content, message):
+    path = tmp_path / "bad.stl"
+    if content == "cut":  # a binary STL of 12 triangles cut off in its third
+        whole = trimesh.exchange.stl.export_stl(trimesh.creation.box((2, 2, 2)))
+        content = whole[:84 + 50 * 2 + 17]
+    if content is None:
+        path.mkdir()
+    else:
+        path.write_bytes(content)
+    r = CliRunner().invoke(app, ["check", str(path), "--printer", "prusa-mk4"])
+    lines = r.output.strip().splitlines()
+    assert r.exit_code == 2 and len(lines) == 1
+    assert lines[0].startswith(f"error: {path}: {message}")  # no trimesh 'Scene' in it
+
+
+@pytest.mark.parametrize("command, message", [
+    (["preview", "{mesh}", "--out", "{tmp}/x.jpg"],
+     "--out: {tmp}/x.jpg does not end in .png; the preview is a PNG picture"),
+    (["preview", "{mesh}", "--out", "/dev/null/x.png"], "--out: /dev/null is a file, not a folder"),
+    (["preview", "{mesh}", "--out", "{tmp}/d.png"], "--out: {tmp}/d.png is a folder; give a file's name"),
+    (["check", "{mesh}", "-p", "prusa-mk4", "--json", "/dev/null/r.json"],
+     "--json: /dev/null is a file, not a folder"),
+    (["check", "{mesh}", "-p", "prusa-mk4", "--json", "{tmp}"], "--json: {tmp} is a folder; give a file's name")])
+def test_a_file_output_that_cannot_be_written_is_one_line(tmp_path, command, message):
+    mesh = tmp_path / "cube.stl"
+    mesh.write_bytes(trimesh.exchange.stl.export_stl(trimesh.creation.box((5, 5, 5))))
+    (tmp_path / "d.png").mkdir()
+    r = CliRunner().invoke(app, [a.format(mesh=mesh, tmp=tmp_path) for a in command])
+    lines = r.output.strip().splitlines()
+    assert r.exit_code == 2 and lines == [f"error: {message.format(tmp=tmp_path)}"], r.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cube.stl", "d.png"]  # none written

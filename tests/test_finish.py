@@ -222,6 +222,16 @@ def test_check_flags_a_cube_with_a_missing_face(tmp_path):
     assert "open (boundary) edges" in r.output
 
 
+def test_check_of_an_open_mesh_names_its_edges_not_a_volume(tmp_path):
+    cube = trimesh.creation.box((20, 20, 20))
+    r = run_check(write_stl(tmp_path / "open.stl", trimesh.Trimesh(
+        cube.vertices, cube.faces[1:], process=False)))
+    assert r.exit_code == 3
+    problems = [line.split(None, 1)[1] for line in r.output.splitlines()
+                if line.startswith("  problem")]
+    assert problems == ["3 open (boundary) edges"]  # not "volume nan mm³ is not positive"
+
+
 def test_check_flags_a_thin_fin(tmp_path):
     body = m3d.Manifold.cube((20, 20, 20))
     fin = m3d.Manifold.cube((10, 0.2, 10)).translate((20, 5, 5))  # sticks out 10 mm

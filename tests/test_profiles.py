@@ -77,3 +77,17 @@ def test_tolerance_must_be_finer_than_the_thinnest_strand(tmp_path):
                       .replace("tolerance = 0.05", "tolerance = 0.5"))
     with pytest.raises(ProfileError, match=r"^profile coarse.toml: tolerance: 0.5 mm is outside"):
         profiles.load(str(coarse))
+
+
+def test_an_fdm_layer_higher_than_its_nozzle_is_refused(tmp_path):
+    # 50 mm layers once gave a 671 mm tall plant (its plinth, its flat cut) refused for
+    # its size, not for the profile
+    tall = tmp_path / "tall.toml"
+    tall.write_text((profiles._profile_dir() / "prusa-mk4.toml").read_text()
+                    .replace("layer_height = 0.2 ", "layer_height = 50 "))
+    with pytest.raises(ProfileError, match=r"^profile tall.toml: layer_height 50 mm is more than "
+                                           r"nozzle_diameter 0.4 mm; a nozzle lays layers at "
+                                           r"most as high as it is wide"):
+        profiles.load(str(tall))
+    for name in profiles.known():  # the shipped ones, resin's 0.05 mm layers on 0.05 mm spots too
+        profiles.load(name)
