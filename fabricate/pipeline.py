@@ -241,6 +241,11 @@ def _build(spec: Spec, profile: Profile, out_dir: Path | None, progress: Progres
             if placed is not None:
                 plan_r, shared = _shared_plan(base, tol, spec.copies, placed, plan_r)
             reduced = plan_r.segments
+    # A figure drawn wholly on the axis the copies turn about is the same round solid in
+    # every copy: turned, its polygons would only cut each other into slivers (120
+    # copies of one stem took 12.4 s and left 42,434 triangles, 360 copies ran for
+    # minutes), so it is built once. The report still counts every copy's capsules.
+    copies = 1 if not len(poly) and _on_axis_at_all(reduced).all() else spec.copies
     if len(reduced) * spec.copies > MAX_CAPSULES:
         raise SpecError(f"lsystem.iterations: the figure keeps {len(reduced) * spec.copies:,} "
                         f"capsules after reduction, more than the limit of {MAX_CAPSULES:,}; "
@@ -264,7 +269,7 @@ def _build(spec: Spec, profile: Profile, out_dir: Path | None, progress: Progres
     try:
         with stage("union"):
             mesh, verification, attempts, info = _solidify_verified(
-                reduced, plan_r.facets, poly, spec.copies, tol,
+                reduced, plan_r.facets, poly, copies, tol,
                 plate_thickness(tol), plan, whole=multi_material,
                 shared=shared, leaves=leaves,
                 ahead=None if multi_material else products.start)
@@ -276,10 +281,10 @@ def _build(spec: Spec, profile: Profile, out_dir: Path | None, progress: Progres
             merged, margin = 0, None
             if multi_material:
                 keys = colors.part_keys(reduced, poly, spec.color_by, info["plate_owner"])
-                colours, merged = materials.groups(keys, spec.color_by, spec.copies,
+                colours, merged = materials.groups(keys, spec.color_by, copies,
                                                    profile.filaments)
                 parts_3mf, margin = _colour_parts(info["recipe"], keys, spec.color_by, colours,
-                                                  spec.copies, mesh, info["ops"], tol)
+                                                  copies, mesh, info["ops"], tol)
             made = products.of(mesh, info["plate_owner"], parts_3mf)
             tri_color, color_keys, palette = made.colours.result()
         with stage("analysis"):
@@ -916,8 +921,7 @@ def _on_axis(seg: Segments, copies: int, shared: instances.Shared | None,
     on = np.zeros(len(seg), dtype=bool)
     if copies < 2 or not len(seg):
         return on
-    on = (np.abs(seg.start[:, :2]).max(axis=1) <= AXIS_EPS) & (
-        np.abs(seg.end[:, :2]).max(axis=1) <= AXIS_EPS)
+    on = _on_axis_at_all(seg)
     if shared is not None:
         inner = {it.index for items in shared.groups for it in items if it.group < 0}
         alone = [it.index for it in shared.root
@@ -928,6 +932,12 @@ def _on_axis(seg: Segments, copies: int, shared: instances.Shared | None,
     if polygons == 0 and on.all():
         on[:] = False
     return on
+
+
+def _on_axis_at_all(seg: Segments) -> np.ndarray:
+    """(n,) bool: the segments both of whose ends lie on the z axis (within AXIS_EPS)."""
+    return (np.abs(seg.start[:, :2]).max(axis=1, initial=0.0) <= AXIS_EPS) & (
+        np.abs(seg.end[:, :2]).max(axis=1, initial=0.0) <= AXIS_EPS)
 
 
 def _whole(section: Callable[[], Any], copies: int, plan: _Plan, tol: Tolerances,

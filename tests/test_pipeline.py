@@ -341,3 +341,20 @@ def test_a_trunk_on_the_symmetry_axis_is_unioned_once(printer, attempts):
     assert r["union_attempts"] <= attempts
     mesh = trimesh.Trimesh(built.mesh.vertices, built.mesh.faces, process=False)
     assert mesh.is_watertight and mesh.is_winding_consistent and mesh.body_count == 1
+
+
+def test_a_figure_wholly_on_the_symmetry_axis_is_built_once():
+    # 120 turned copies of one upright stem cut each other's polygons into 42,434
+    # triangles of slivers in 12 s; the solid is one round stem
+    text = ('[lsystem]\naxiom = "FF"\niterations = 0\nangle = 30\nrules = []\n'
+            "[turtle]\nstep = 10\nradius = 1\n[symmetry]\ncopies = {}\n"
+            '[print]\nbase = "none"\n')
+    one = pipeline.build(spec.loads(text.format(1)), MK4, None, preview_png=False)
+    many = pipeline.build(spec.loads(text.format(120)), MK4, None, preview_png=False)
+    assert many.report["segments"] == 240 and many.report["capsules"] == 120
+    assert many.report["triangles"] == one.report["triangles"] < 500
+    assert many.report["volume_mm3"] == one.report["volume_mm3"]
+    mesh = trimesh.Trimesh(many.mesh.vertices, many.mesh.faces, process=False)
+    assert mesh.is_watertight and mesh.is_winding_consistent and mesh.body_count == 1
+    # the round stem, as faceted within the tolerance: between it shrunk by 0.05 mm and it
+    assert np.pi * (0.95 ** 2 * 20 + 4 / 3 * 0.95 ** 3) < mesh.volume < np.pi * (20 + 4 / 3)
