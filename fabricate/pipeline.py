@@ -243,8 +243,8 @@ def _build(spec: Spec, profile: Profile, out_dir: Path | None, progress: Progres
             reduced = plan_r.segments
     # A figure drawn wholly on the axis the copies turn about is the same round solid in
     # every copy: turned, its polygons would only cut each other into slivers (120
-    # copies of one stem took 12.4 s and left 42,434 triangles, 360 copies ran for
-    # minutes), so it is built once. The report still counts every copy's capsules.
+    # copies of one stem took 12.4 s and left 42,434 triangles, 360 copies were stopped
+    # after 300 s), so it is built once. The report still counts every copy's capsules.
     copies = 1 if not len(poly) and _on_axis_at_all(reduced).all() else spec.copies
     if len(reduced) * spec.copies > MAX_CAPSULES:
         raise SpecError(f"lsystem.iterations: the figure keeps {len(reduced) * spec.copies:,} "
