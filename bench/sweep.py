@@ -20,11 +20,13 @@ import argparse
 import collections
 import json
 import random
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from peak import run_group  # noqa: E402
 
 
 def branch(rng: random.Random, depth: int) -> str:
@@ -89,13 +91,11 @@ def main() -> None:
             spec.write_text(plant(rng))
             out = root / name
             start = time.perf_counter()
-            try:
-                run = subprocess.run([sys.executable, "-m", "fabricate.cli", "build", str(spec),
-                                      "-p", args.printer, "-o", str(out), "--fit", *args.extra],
-                                     capture_output=True, text=True, timeout=args.cap)
-                code, said = str(run.returncode), (run.stderr.strip().splitlines() or [""])[-1]
-            except subprocess.TimeoutExpired:
-                code, said = "timeout", ""
+            run = run_group([sys.executable, "-m", "fabricate.cli", "build", str(spec),
+                             "-p", args.printer, "-o", str(out), "--fit", *args.extra],
+                            args.cap)
+            code, said = ("timeout", "") if run is None else (
+                str(run.returncode), (run.stderr.strip().splitlines() or [""])[-1])
             seconds = time.perf_counter() - start
             triangles = ""
             if code == "0":

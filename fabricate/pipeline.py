@@ -798,7 +798,7 @@ def _solidify_verified(seg: Segments, facets: np.ndarray, poly: Polygons, copies
         # (six turned polygons of one trunk on the axis met face on face and folded in
         # every union attempt of a six-fold plant on the resin profile; unioned once it
         # came out clean at once in three of three rolls)
-        once = _on_axis(seg, copies, shared, len(poly))[built]
+        once = _on_axis(seg, copies, shared)[built]
         exact, axis, cut = _section(parts, plate_parts, shared, copies, plan, plate_keys, once)
         # The section is not checked on its own before it is placed: since slivers
         # are collapsed (as the unions make them) it came out clean in every symmetric
@@ -912,15 +912,13 @@ def _section(parts: list, plate_parts: list, shared: instances.Shared | None, co
 AXIS_EPS = 1e-9
 
 
-def _on_axis(seg: Segments, copies: int, shared: instances.Shared | None,
-             polygons: int) -> np.ndarray:
+def _on_axis(seg: Segments, copies: int, shared: instances.Shared | None) -> np.ndarray:
     """(n,) bool: the kept capsules on the z axis the copies turn about, which every
     copy holds as the same round capsule (see _section): where there are copies, and
-    of a shared plan only those its section holds as they are (not in a shared solid);
-    none where they are all the section holds."""
-    on = np.zeros(len(seg), dtype=bool)
-    if copies < 2 or not len(seg):
-        return on
+    of a shared plan only those its section holds as they are (not in a shared solid).
+    Never all of a section: a figure wholly on the axis is built with one copy (_build)."""
+    if copies < 2:
+        return np.zeros(len(seg), dtype=bool)
     on = _on_axis_at_all(seg)
     if shared is not None:
         inner = {it.index for items in shared.groups for it in items if it.group < 0}
@@ -929,8 +927,6 @@ def _on_axis(seg: Segments, copies: int, shared: instances.Shared | None,
         held = np.zeros(len(seg), dtype=bool)
         held[alone] = True
         on &= held
-    if polygons == 0 and on.all():
-        on[:] = False
     return on
 
 

@@ -170,7 +170,8 @@ def turns(copies: int) -> np.ndarray:
 def around(one: m3d.Manifold, copies: int, once: m3d.Manifold | None = None
            ) -> m3d.Manifold:
     """Union ``one`` section with its rotations about +z (see :func:`solidify`), and
-    (where there are copies) ``once`` as it is: the parts on the axis, the same round capsules in every copy."""
+    (where there are copies) ``once`` as it is: the parts on the axis, the same round
+    capsules in every copy."""
     whole = one
     if copies > 1:
         whole = m3d.Manifold.batch_boolean(

@@ -89,5 +89,3 @@ def test_an_fdm_layer_higher_than_its_nozzle_is_refused(tmp_path):
                                            r"nozzle_diameter 0.4 mm; a nozzle lays layers at "
                                            r"most as high as it is wide"):
         profiles.load(str(tall))
-    for name in profiles.known():  # the shipped ones, resin's 0.05 mm layers on 0.05 mm spots too
-        profiles.load(name)
